@@ -345,7 +345,7 @@ def _att_sweep3(th, w, alpha, sched):
 
 
 def rollout_sens(x0: np.ndarray, U: np.ndarray, p: RigidBodyParams, h: float, n_sub: int,
-                 normalize: bool = True, sens: bool = True, schedule=None):
+                 normalize: bool = True, sens: bool = True, schedule=None, aux: dict | None = None):
     """States at the MPC step ends and their sensitivities to the controls.
 
     Equivalent to ``x_{j+1} = rk4(f, ., x_j, U[j], p, h, n_sub, normalize)``
@@ -362,6 +362,10 @@ def rollout_sens(x0: np.ndarray, U: np.ndarray, p: RigidBodyParams, h: float, n_
     has length h_i and input s_i * U[j] (e.g. the thrust window, see
     groundstation.mpc.problem.substep_schedule); the step length is sum h_i.
 
+    aux : 3DOF with ``sens`` only: a dict filled with the stage data that
+    ``weighted_hessian3`` needs (second derivatives of the step-end positions and
+    velocities).
+
     Returns
     -------
     X : (P+1, nx) states x_0..x_P.
@@ -373,6 +377,8 @@ def rollout_sens(x0: np.ndarray, U: np.ndarray, p: RigidBodyParams, h: float, n_
     n_sub = len(sched)
     U = np.asarray(U, dtype=float)
     P, m = U.shape
+    if x0.shape[0] == 6:
+        return _rollout3(x0, U, p, tuple(sched), sens, aux)
     N = P * m
     ns = P * n_sub                                   # number of sub-steps
     hs = np.tile([a for a, _ in sched], P)           # (ns,) sub-step lengths [s]
@@ -509,6 +515,9 @@ def rollout_sens(x0: np.ndarray, U: np.ndarray, p: RigidBodyParams, h: float, n_
         Dx, Dy = p.D[0], p.D[1]
         du = np.stack([c1[..., None] * Dx - s1[..., None] * Dy,
                        s1[..., None] * Dx + c1[..., None] * Dy], -2) / p.mass  # (ns, 4, 2, m)
+        if aux is not None:
+            aux.update(t=Za[..., 0, :].copy(), dth=dth, du=du * sc[:, None, None, None], hs=hs, jn=jn,
+                       n_sub=n_sub, P=P, m=m, ath=Z[..., 0])
     dr_ = dacc.reshape(ns, 4, d, P, m)
     dr_[np.arange(ns), :, :, jn, :] += du * sc[:, None, None, None]
     dV = h3 / 6.0 * (dacc[:, 0] + 2 * dacc[:, 1] + 2 * dacc[:, 2] + dacc[:, 3])
@@ -520,3 +529,148 @@ def rollout_sens(x0: np.ndarray, U: np.ndarray, p: RigidBodyParams, h: float, n_
     S[1:, d:2 * d] = Sv[idx[1:]]
     S[1:, 2 * d:] = Sa[idx[1:]]
     return X, S
+
+
+_PLANS3: dict = {}
+
+
+def _plan3(p: RigidBodyParams, sched: tuple, P: int, m: int) -> dict:
+    """Constants of the 3DOF rollout (they depend on the schedule and p only).
+
+    theta and w are linear: thetadot = w, wdot = alpha_j = L u_j / J (times the
+    input scale of the sub-step), and RK4 of this linear system is exact. So the
+    stage angles (s = sub-step n, stage i = 1..4, RK4 stage points
+    (th, w), (th + h/2 w, w + h/2 a), (th + h/2 (w + h/2 a), w + h/2 a),
+    (th + h (w + h/2 a), w + h a)) and the step ends are affine in
+    (theta_0, w_0, U): rows [c_th0, c_w0, t (N)]. r and v at the step ends are
+    linear in the stage accelerations a_s (full-system RK4 with att-dependent acc):
+        v_j = v_0 + Cv_j . a,   r_j = r_0 + T_j v_0 + Cr_j . a,
+        Cv[j, (n, i)] = [n < N_j] h_n c_i / 6,
+        Cr[j, (n, i)] = [n < N_j] (h_n^2 c'_i / 6 + h_n c_i / 6 (T_{N_j} - T_{n+1})),
+    c = (1, 2, 2, 1), c' = (1, 1, 1, 0), T_k the time at sub-step k, N_j = j n_sub.
+    """
+    key = (id(p), sched, P, m)
+    pl = _PLANS3.get(key)
+    if pl is not None and pl["p"] is p:
+        return pl
+    n_sub = len(sched)
+    ns = P * n_sub
+    N = P * m
+    Lj = p.L[0] / p.inertia[0]                        # (m,) alpha per unit u
+    nb = 2 + P                                        # basis [theta_0, w_0, alpha_0..alpha_{P-1}]
+    th = np.zeros(nb)
+    th[0] = 1.0
+    w = np.zeros(nb)
+    w[1] = 1.0
+    st_th, end_th, end_w = [], [], []
+    for j in range(P):
+        for h, sc in sched:
+            hh = 0.5 * h
+            a = np.zeros(nb)
+            a[2 + j] = sc
+            st_th += [th, th + hh * w, th + hh * (w + hh * a), th + h * (w + hh * a)]
+            th = th + h * w + 0.5 * h * h * a
+            w = w + h * a
+        end_th.append(th)
+        end_w.append(w)
+
+    def toU(C):
+        C = np.asarray(C)
+        return C[:, 0], C[:, 1], (C[:, 2:, None] * Lj[None, None, :]).reshape(C.shape[0], N)
+
+    hs = np.tile([a for a, _ in sched], P)
+    scs = np.tile([b for _, b in sched], P)
+    Tk = np.concatenate([[0.0], np.cumsum(hs)])
+    ci = np.array([1.0, 2.0, 2.0, 1.0])
+    cp = np.array([1.0, 1.0, 1.0, 0.0])
+    jn = np.arange(ns) // n_sub
+    Cv = np.zeros((P, ns, 4))
+    Cr = np.zeros((P, ns, 4))
+    for j in range(P):
+        Nj = (j + 1) * n_sub
+        hn = hs[:Nj, None]
+        Cv[j, :Nj] = hn * ci / 6.0
+        Cr[j, :Nj] = hn * hn * cp / 6.0 + hn * ci / 6.0 * (Tk[Nj] - Tk[1:Nj + 1, None])
+    pl = dict(p=p, st=toU(st_th), end_th=toU(end_th), end_w=toU(end_w), Cv=Cv.reshape(P, 4 * ns),
+              Cr=Cr.reshape(P, 4 * ns), TN=Tk[np.arange(1, P + 1) * n_sub], sc4=np.repeat(scs, 4),
+              j4=np.repeat(jn, 4), P=P, m=m)
+    # block-sum helpers: stage s belongs to control step j4[s]
+    pl["Cv_b"] = pl["Cv"].reshape(P, P, 4 * n_sub)    # (j, k, stage within step k)
+    pl["Cr_b"] = pl["Cr"].reshape(P, P, 4 * n_sub)
+    if len(_PLANS3) > 64:
+        _PLANS3.clear()
+    _PLANS3[key] = pl
+    return pl
+
+
+def _rollout3(x0, U, p, sched, sens, aux):
+    """3DOF rollout_sens with the constants of ``_plan3`` (matrix products only)."""
+    P, m = U.shape
+    N = P * m
+    pl = _plan3(p, sched, P, m)
+    u = U.ravel()
+    a0, b0, T = pl["st"]
+    th = a0 * x0[4] + b0 * x0[5] + T @ u                 # (4 ns,) stage angles
+    c, sn = np.cos(th), np.sin(th)
+    F = (U @ p.D.T)[pl["j4"]] * pl["sc4"][:, None]        # (4 ns, 2) body force per stage
+    acc = np.empty((th.size, 2))
+    acc[:, 0] = (c * F[:, 0] - sn * F[:, 1] + p.f_ext[0]) / p.mass
+    acc[:, 1] = (sn * F[:, 0] + c * F[:, 1] + p.f_ext[1]) / p.mass
+    X = np.empty((P + 1, 6))
+    X[0] = x0
+    X[1:, 0:2] = x0[0:2] + pl["TN"][:, None] * x0[2:4] + pl["Cr"] @ acc
+    X[1:, 2:4] = x0[2:4] + pl["Cv"] @ acc
+    e0, e1, Te = pl["end_th"]
+    X[1:, 4] = e0 * x0[4] + e1 * x0[5] + Te @ u
+    w0, w1, Tw = pl["end_w"]
+    X[1:, 5] = w0 * x0[4] + w1 * x0[5] + Tw @ u
+    if not sens:
+        return X, None
+    # d acc_s / dU = dth_s t_s^T + du_s (block of step j(s)):
+    #   dth_s = R'(th_s) F_s / m,  du_s = R(th_s) D sigma_s / m
+    dth = np.empty_like(acc)
+    dth[:, 0] = (-sn * F[:, 0] - c * F[:, 1]) / p.mass
+    dth[:, 1] = (c * F[:, 0] - sn * F[:, 1]) / p.mass
+    Dx, Dy = p.D[0], p.D[1]
+    scm = pl["sc4"][:, None] / p.mass
+    du = np.empty((th.size, 2, m))
+    du[:, 0] = (c[:, None] * Dx - sn[:, None] * Dy) * scm
+    du[:, 1] = (sn[:, None] * Dx + c[:, None] * Dy) * scm
+    S = np.zeros((P + 1, 6, N))
+    for k, C in ((0, pl["Cr"]), (2, pl["Cv"])):
+        # sum_s C[j, s] dth_s t_s^T  ->  ((C[:, :, None] * dth) (P, 4ns, 2)) contracted with T
+        S[1:, k:k + 2] = ((C[:, :, None] * dth[None]).transpose(0, 2, 1).reshape(2 * P, -1) @ T).reshape(P, 2, N)
+        Cb = pl["Cr_b" if k == 0 else "Cv_b"]                      # (P, P, 4 n_sub)
+        blk = np.einsum("jkl,kldm->jdkm", Cb, du.reshape(P, -1, 2, m))   # (P, 2, P, m)
+        S[1:, k:k + 2] += blk.reshape(P, 2, N)
+    S[1:, 4] = Te
+    S[1:, 5] = Tw
+    if aux is not None:
+        aux.update(plan=pl, T=T, dth=dth, du=du)
+    return X, S
+
+
+def weighted_hessian3(aux: dict, Wr: np.ndarray, Wv: np.ndarray) -> np.ndarray:
+    """3DOF: Hessian d^2/dU^2 of sum_j (Wr_j . r_j + Wv_j . v_j) (N, N), j = 1..P the
+    step ends, Wr, Wv (P, 2) fixed weights; ``aux`` from ``rollout_sens(..., aux=)``.
+
+    The stage angles theta_s = theta_0 + t_s^T U are linear in U and r, v at the step
+    ends are linear in the stage accelerations a_s = R(theta_s) F_s / m (+ f_ext / m),
+    F_s = D u_j(s) sigma_s (see ``_plan3``: r_j = .. + Cr_j . a, v_j = .. + Cv_j . a).
+    With mu_s = sum_j (Wr_j Cr[j, s] + Wv_j Cv[j, s]) (2,):
+        d^2 (mu_s . a_s) = (mu_s . R'' F_s / m) t_s t_s^T + t_s b_s^T + b_s t_s^T,
+    R'' = -R, b_s = (mu_s^T R'(theta_s) D sigma_s / m) in the block of u_j(s).
+    """
+    pl, T, dth, du = aux["plan"], aux["T"], aux["dth"], aux["du"]
+    P, m = pl["P"], pl["m"]
+    mu = pl["Cr"].T @ Wr + pl["Cv"].T @ Wv                    # (4 ns, 2)
+    # dth = R' F / m, R' = [[-s, -c], [c, -s]], R'' = -R  ->  R'' F / m = [-dth_2, dth_1]
+    alpha = mu[:, 1] * dth[:, 0] - mu[:, 0] * dth[:, 1]
+    # R' D = [-(R D)_2 ; (R D)_1] with du = R D sigma / m
+    bs = mu[:, 1, None] * du[:, 0] - mu[:, 0, None] * du[:, 1]  # (4 ns, m)
+    H = (T.T * alpha) @ T
+    # sum_s t_s b_s^T with b_s in block j(s): per block k, T_k^T bs_k
+    ns4 = T.shape[0]
+    Tb = T.reshape(P, ns4 // P, P * m)                         # stages grouped by step
+    TB = np.einsum("kln,klm->nkm", Tb, bs.reshape(P, ns4 // P, m)).reshape(P * m, P * m)
+    return H + TB + TB.T

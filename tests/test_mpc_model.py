@@ -279,3 +279,28 @@ def test_variants_thesis_exact_and_tuned_windowed():
         assert tu.options.near_goal_band == (0.05, 5.0, 0.005, 0.5)  # SPEC sect. 5
         with pytest.raises(ValueError, match="mpc_variant"):
             make_mpc(v, v.mask([]), x_ref, SimpleNamespace(mpc_variant="fast"))
+
+
+@pytest.mark.parametrize("att", list(AttitudeError), ids=lambda a: a.value)
+@pytest.mark.parametrize("windowed", [False, True], ids=["averaged", "windowed"])
+def test_3dof_exact_second_order_term_matches_fd(att, windowed):
+    """Model.evaluate(hess=True): sum_j W_j . d^2 e_j / dz^2 against central differences of
+    the analytic error Jacobian (itself checked against differences of e above)."""
+    from groundstation.mpc.problem import Actuation
+
+    v = load_vehicle("3dof")
+    pr = MPCProblem.thesis(v, v.mask([5]), attitude_error=att,
+                           actuation=Actuation.WINDOWED if windowed else Actuation.AVERAGED)
+    mdl = pr.model(np.array([0.1, -0.1, 0.01, 0.0, 2.5, 0.01]), np.array([.3, .3, 0, 0, 0, 0]))
+    rng = np.random.default_rng(4)
+    z = rng.uniform(-1, 1, 30)
+    W = rng.normal(size=(10, 6))
+    H = mdl.evaluate(z, True, hess=True)[5][1](W)
+
+    def grad(z):
+        Jr = mdl.evaluate(z, True)[1]
+        return np.einsum("jk,jkn->n", W, Jr[:60].reshape(10, 6, 30) / mdl.sqrtQ[:, None])
+    eps = 1e-6
+    Hf = np.array([(grad(z + eps * e) - grad(z - eps * e)) / (2 * eps) for e in np.eye(30)]).T
+    assert np.max(np.abs(H - H.T)) <= 1e-12 * np.max(np.abs(H))
+    assert np.max(np.abs(H - Hf)) <= 1e-6 * np.max(np.abs(Hf))

@@ -68,3 +68,24 @@ def test_deadline_returns_in_bounds_best_guess():
     assert np.all(np.isfinite(res.U)) and np.all(np.isfinite(res.X))
     assert np.all(res.U >= pr.lo) and np.all(res.U <= pr.hi)
     assert res.U[:, 2].min() >= 0.0                     # thruster 9 (pair 3, negative side) never fires
+
+
+# Best-known optima, shared/reference/mpc-benchmark.md "Best known optima" (CasADi + IPOPT).
+@pytest.mark.parametrize("name,best", [("B_i", 69.3769), ("B_ii_guess", 411.452), ("A_i", 30.6496)])
+def test_exact_hessian_reaches_the_benchmark_optimum(name, best):
+    inst = next(i for i in instances() if i.name == name)
+    r = inst.problem.solve(inst.x0, inst.x_ref, warm_start=inst.U0, options=SQPOptions(hessian=HessianKind.EXACT))
+    assert r.status is SQPStatus.CONVERGED
+    assert abs(r.cost - best) / best <= 1e-5              # the reference is given to 6 digits
+    assert r.violation <= 1e-9
+
+
+def test_exact_hessian_is_newton_on_b_i():
+    """B_i with the exact 3DOF Lagrangian Hessian: Newton-SQP, quadratic convergence
+    (CasADi sqpmethod with the exact Hessian needs 4 iterations, mpc-benchmark.md sect. 5),
+    against 7 linearly converging Gauss-Newton iterations."""
+    inst = next(i for i in instances() if i.name == "B_i")
+    r = inst.problem.solve(inst.x0, inst.x_ref, options=SQPOptions(hessian=HessianKind.EXACT))
+    g = inst.problem.solve(inst.x0, inst.x_ref, options=SQPOptions(hessian=HessianKind.GAUSS_NEWTON))
+    assert r.iterations <= 5 < g.iterations
+    assert abs(r.cost - g.cost) <= 1e-9 * g.cost

@@ -14,6 +14,11 @@ major), so the box is [-1, 1] (or [-1, 0] / [0, 1] for a failed side).
     r       = [Q^1/2 e_1; ...; Q^1/2 e_p; R^1/2 u_0; ...; R^1/2 u_{p-1}]
     dr/dz   = [Q^1/2 E_j S_j u_max; R^1/2 u_max]  (E_j = d e / d x at x_j, S_j = d x_j / d U)
     c(z)    = T e_p (terminal selection T: all / velocity-only / none)
+
+3DOF second-order term (``Model.evaluate(..., hess=True)``): theta is linear in U,
+so d^2 e_j / dz^2 is exact and cheap (sim_plant.dynamics.weighted_hessian3 for r, v;
+a''(d_j) g_j g_j^T for the attitude error, g_j = d theta_j / dz, d = theta_ref - theta_j,
+a'' = -sin d (sine) or -sin(d/2) / 2 (half angle); 0 for w).
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ from enum import Enum
 
 import numpy as np
 
-from sim_plant.dynamics import q_error_vec, rollout_sens
+from sim_plant.dynamics import q_error_vec, rollout_sens, weighted_hessian3
 
 
 class AttitudeError(Enum):
@@ -107,14 +112,24 @@ class Model:
         self.x0, self.x_ref, self.normalize = x0, x_ref, normalize
         self.m = sqrtR.size
 
-    def rollout(self, z: np.ndarray, sens: bool):
+    def rollout(self, z: np.ndarray, sens: bool, aux: dict | None = None):
         U = (self.umax * z).reshape(self.P, self.m)
         return rollout_sens(self.x0, U, self.params, self.h, self.n_sub, self.normalize, sens,
-                            schedule=self.schedule)
+                            schedule=self.schedule, aux=aux)
 
-    def evaluate(self, z: np.ndarray, derivatives: bool):
-        """(r, Jr, c, Jc, X): residuals, their Jacobian, terminal constraint, states."""
-        X, S = self.rollout(z, derivatives)
+    @property
+    def has_hessian(self) -> bool:
+        """Whether ``evaluate(..., hess=True)`` can return the exact second-order term (3DOF)."""
+        return self.x0.shape[0] == 6
+
+    def evaluate(self, z: np.ndarray, derivatives: bool, hess: bool = False):
+        """(r, Jr, c, Jc, X): residuals, their Jacobian, terminal constraint, states.
+
+        With ``hess`` (3DOF, with derivatives) a sixth element: ``(e, second)``, the
+        errors e (P, ne) and a function ``second(W)`` returning sum_j W_j . d^2 e_j / dz^2
+        (N, N) for weights W (P, ne)."""
+        aux = {} if hess and derivatives and self.has_hessian else None
+        X, S = self.rollout(z, derivatives, aux)
         e, E = errors(X[1:], self.x_ref, self.att)
         re = e * self.sqrtQ
         ru = (self.umax * z).reshape(self.P, self.m) * self.sqrtR
@@ -128,4 +143,16 @@ class Model:
         Jr[:re.size] = (dE * self.sqrtQ[:, None]).reshape(-1, N)
         Jr[re.size:] = np.diag(np.tile(self.sqrtR, self.P) * self.umax)
         Jc = dE[-1, self.rows]
-        return r, Jr, c, Jc, X
+        if aux is None:
+            return r, Jr, c, Jc, X
+        um2 = self.umax * self.umax
+        g = S[1:, 4]                                       # (P, N) d theta_j / dU
+        d = self.x_ref[4] - X[1:, 4]
+        a2 = -np.sin(d) if self.att is AttitudeError.SINE else -0.5 * np.sin(0.5 * d)
+
+        def second(W: np.ndarray) -> np.ndarray:
+            H = weighted_hessian3(aux, W[:, 0:2], W[:, 2:4])
+            H += (g.T * (W[:, 4] * a2)) @ g
+            return um2 * H
+
+        return r, Jr, c, Jc, X, (e, second)

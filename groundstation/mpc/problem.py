@@ -221,13 +221,27 @@ class MPCProblem:
             z0 = np.nan_to_num(w / s).ravel()
         cw = mdl.sqrtQ[mdl.rows]          # constraints scaled like the residuals
 
+        opts = options or self.sqp
+        exact = opts.hessian is HessianKind.EXACT and mdl.has_hessian
+        W2 = 2.0 * mdl.sqrtQ ** 2
+
         def evaluate(z, der):
-            r, Jr, c, Jc, _ = mdl.evaluate(z, der)
+            out = mdl.evaluate(z, der, hess=exact)
+            r, Jr, c, Jc = out[:4]
             if der:
-                return Evaluation(float(r @ r), 2.0 * Jr.T @ r, c * cw, Jc * cw[:, None], Jr=Jr, r=r)
+                hess2 = None
+                if exact:
+                    e, second = out[5]
+
+                    def hess2(lam_eq, lam_in, e=e, second=second):
+                        # 2 sum r_i nabla^2 r_i + sum lam_k nabla^2 c_k, r = sqrtQ e, c = cw e_p[rows]
+                        W = W2 * e
+                        W[-1, mdl.rows] += lam_eq * cw
+                        return second(W)
+                return Evaluation(float(r @ r), 2.0 * Jr.T @ r, c * cw, Jc * cw[:, None], Jr=Jr, r=r,
+                                  hess2=hess2)
             return Evaluation(float(r @ r), c_eq=c * cw)
 
-        opts = options or self.sqp
         if deadline is not None:
             opts = SQPOptions(**{**opts.__dict__, "deadline": t0 + deadline})
         res = sqp(evaluate, z0, zlo, zhi, opts)

@@ -37,6 +37,8 @@ class HessianKind(Enum):
     GAUSS_NEWTON = "gauss-newton"      # needs residual Jacobians (f = |r|^2)
     BFGS = "bfgs"                      # damped BFGS (thesis App. B.1)
     STRUCTURED = "structured"          # Gauss-Newton + SR1 secant model of the rest (needs r, Jr)
+    EXACT = "exact"                    # Gauss-Newton + exact second-order term (Evaluation.hess2);
+                                       # STRUCTURED where an evaluation has no hess2
 
 
 class SQPStatus(Enum):
@@ -50,7 +52,9 @@ class SQPStatus(Enum):
 @dataclass
 class Evaluation:
     """f, grad (n,), c_eq (ne,), J_eq (ne, n), c_in (ni,), J_in (ni, n), and,
-    for Gauss-Newton, the residual Jacobian Jr (nr, n) with f = |r|^2."""
+    for Gauss-Newton, the residual Jacobian Jr (nr, n) with f = |r|^2.
+    hess2 (HessianKind.EXACT): function (lam_eq, lam_in) -> the rest of the
+    Lagrangian Hessian, 2 sum_i r_i nabla^2 r_i + sum_j lam_j nabla^2 c_j (n, n)."""
 
     f: float
     grad: np.ndarray | None = None
@@ -60,6 +64,7 @@ class Evaluation:
     J_in: np.ndarray | None = None
     Jr: np.ndarray | None = None
     r: np.ndarray | None = None
+    hess2: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
 
 
 @dataclass(frozen=True)
@@ -204,7 +209,9 @@ def sqp(evaluate: Callable[[np.ndarray, bool], Evaluation], x0: np.ndarray, lo: 
         else:
             H = 2.0 * ev.Jr.T @ ev.Jr
             dmax = 1.0 + np.max(np.abs(np.diag(H)))
-            if options.hessian is HessianKind.STRUCTURED and full_prev:
+            if options.hessian is HessianKind.EXACT and ev.hess2 is not None:
+                H = _convexify(H, ev.hess2(lam_eq, lam_in), options.eig_floor)
+            elif options.hessian in (HessianKind.STRUCTURED, HessianKind.EXACT) and full_prev:
                 # H = 2 Jr^T Jr + A, A ~ 2 sum r_i nabla^2 r_i + sum lam_j nabla^2 c_j
                 # (secant model, may be indefinite), convexified by eigenvalue clipping.
                 H = _convexify(H, A2, options.eig_floor)
@@ -218,6 +225,15 @@ def sqp(evaluate: Callable[[np.ndarray, bool], Evaluation], x0: np.ndarray, lo: 
         v1, vm = _viol(ev)
         pn = float(np.max(np.abs(p), initial=0.0))
         if pn <= options.tol:
+            if vm > options.ctol and (not ne or float(np.sum(s)) <= options.ctol):
+                # consistent linearisation, negligible step, residual just above ctol (a
+                # quadratically converging step): take the step instead of stopping short
+                xt = np.clip(x + p, lo, hi)
+                et = evaluate(xt, False)
+                if np.isfinite(et.f) and _viol(et)[1] < vm:
+                    x, ev = xt, et
+                    best = (x.copy(), ev)
+                    vm = _viol(ev)[1]
             status = SQPStatus.CONVERGED if vm <= options.ctol else SQPStatus.INFEASIBLE
             break
         if q.status is QPStatus.INFEASIBLE:       # only the hard inequalities can do this
@@ -280,7 +296,8 @@ def sqp(evaluate: Callable[[np.ndarray, bool], Evaluation], x0: np.ndarray, lo: 
             best = (x.copy(), ev)
             status = SQPStatus.CONVERGED
             break
-        if options.hessian is HessianKind.STRUCTURED:
+        if options.hessian is HessianKind.STRUCTURED or (options.hessian is HessianKind.EXACT
+                                                          and ev_new.hess2 is None):
             # Secant pair of the non-Gauss-Newton part (Dennis-Gay-Welsch):
             #   y# = 2 (Jr+ - Jr)^T r+ + (C+ - C)^T lam_eq + (G+ - G)^T lam_in ~ A s
             # SR1 update  A += (y# - A s)(y# - A s)^T / ((y# - A s)^T s), skipped when
