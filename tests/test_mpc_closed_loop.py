@@ -1,9 +1,9 @@
 """MPC closed-loop outcomes (issue 5 targets; thesis Table 6.3 and sect. 6.2.2).
 
 Each run is done once per module (fixtures) and asserted on settling
-(SPEC sect. 5, groundstation.metrics), not on internals. Targets that this
-implementation does not reach yet are strict xfails carrying the measured
-numbers, so that they flip to failures when fixed rather than silently pass.
+(SPEC sect. 5, groundstation.metrics), not on internals. The runs use the
+default ("tuned") MPC variant; the thesis variant's reproduction is tested
+beside the variants themselves.
 """
 
 import numpy as np
@@ -41,17 +41,20 @@ def _never_commands_failed(res, vehicle_mask_pairs):
         assert np.all(forces[:, thr - 1] == 0.0)
 
 
-def test_6dof_thr9_delay0_completes_with_less_fuel_than_piecewise(six_d0):
+def test_6dof_thr9_delay0_completes_and_never_fires_thruster_9(six_d0):
     s = six_d0.summary
     assert s["completed"], s
-    assert s["fuel_pct"] <= 2.6          # thesis Table 6.3: piecewise 2.6 %, MPC 2.5 % of a tank
     _never_commands_failed(six_d0, [9])
 
 
-@pytest.mark.xfail(strict=True, reason="measured 1.94 % (tuned: windowed model), 2.12 % (thesis variant); "
-                                        "the piecewise planner uses 1.55 % (issue 5)")
 def test_6dof_thr9_delay0_fuel_not_above_piecewise(six_d0):
-    assert six_d0.summary["fuel_pct"] <= 1.55
+    # issue 5: no more propellant than the piecewise planner on the same maneuver
+    # (measured 1.55 % of a tank at 300 s). Thesis Table 6.3: piecewise 2.5 %,
+    # MPC 2.6 % ("a little more fuel") with the Table 6.2 weights; measured here 1.52 %
+    # with the tuned weights (controller.TUNED_WEIGHTS_6DOF), 2.13 % with the thesis variant.
+    pw = run_sim(SimOptions(controller="piecewise", vehicle="6dof", failed=(9,), duration_s=300.0)).summary
+    assert pw["completed"], pw
+    assert six_d0.summary["fuel_pct"] <= pw["fuel_pct"], (six_d0.summary["fuel_pct"], pw["fuel_pct"])
 
 
 @pytest.fixture(scope="module")
@@ -62,27 +65,25 @@ def six_d4():
 def test_6dof_thr9_delay4_completes_within_issue_bound(six_d4):
     s = six_d4.summary
     assert s["completed"], s
-    assert s["completion_time_s"] <= 42.0    # issue 5 bound (reference 39.5 s); measured 34 s (65 s before)
+    assert s["completion_time_s"] <= 42.0    # issue 5 bound (reference 39.5 s); measured 39 s
     _never_commands_failed(six_d4, [9])
 
 
-@pytest.mark.xfail(strict=True, reason="measured 37 s (tuned, windowed model; 37 s also with the old window "
-                                        "lead + dead-band): rate 0.57 deg/s at the 36 s sample, the approach "
-                                        "itself is slower; thesis 35 s, reference 35.5 s")
 def test_6dof_thr9_delay0_completion_time(six_d0):
+    # issue 5 bound; thesis Table 6.3 35 s, reference implementation 35.5 s; measured 35 s
     assert six_d0.summary["completion_time_s"] <= 36.0
 
 
 def test_6dof_thr9_reverse_completes_within_reference():
     s = _run(vehicle="6dof", failed=(9,), maneuver="reverse", duration_s=80.0).summary
     assert s["completed"], s
-    assert s["completion_time_s"] <= 38.0    # reference 38 s; measured 35 s (95 s before the windowed model)
+    assert s["completion_time_s"] <= 38.0    # reference 38 s; measured 31 s (95 s before the windowed model)
 
 
 def test_6dof_nominal_completes():
     s = _run(vehicle="6dof", duration_s=60.0).summary
     assert s["completed"], s
-    assert s["completion_time_s"] <= 33.0    # measured 32 s
+    assert s["completion_time_s"] <= 33.0    # measured 31 s
 
 
 def test_3dof_thr5_delay2_with_prediction_completes(three_pred):
@@ -97,3 +98,23 @@ def test_3dof_thr5_delay2_without_prediction_fails(three_nopred):
     assert not s["completed"]
     assert s["final_position_error_m"] > 0.05
     _never_commands_failed(three_nopred, [5])
+
+
+def test_variant_weights():
+    """"thesis" flies Table 6.2 / 6.5 weights; "tuned" replaces only the 6DOF ones
+    (controller.TUNED_WEIGHTS_6DOF), the same for every failure mask."""
+    from types import SimpleNamespace
+
+    from groundstation.mpc.controller import TUNED_WEIGHTS_6DOF, make_mpc
+    from sim_plant.vehicle import load_vehicle
+
+    v6, v3 = load_vehicle("6dof"), load_vehicle("3dof")
+    th = make_mpc(v6, v6.mask([9]), np.zeros(13), SimpleNamespace(mpc_variant="thesis")).problem
+    np.testing.assert_array_equal(th.Q, [10] * 3 + [1000] * 3 + [10] * 3 + [100] * 3)   # Table 6.2
+    np.testing.assert_array_equal(th.R, np.ones(6))
+    for failed in ([], [9], [1, 3]):
+        tu = make_mpc(v6, v6.mask(failed), np.zeros(13), SimpleNamespace()).problem
+        np.testing.assert_array_equal(tu.Q, TUNED_WEIGHTS_6DOF["Q"])
+        np.testing.assert_array_equal(tu.R, TUNED_WEIGHTS_6DOF["R"])
+    t3 = make_mpc(v3, v3.mask([5]), np.zeros(6), SimpleNamespace()).problem
+    np.testing.assert_array_equal(t3.R, [1000, 1000, 500])     # Table 6.5 (3DOF unchanged)

@@ -231,14 +231,34 @@ def variant_settings(vehicle, variant: str = "tuned") -> tuple[dict, dict]:
     terminal equality is on velocities and rates only (``near_goal_band``): with
     all 12 components forced to 0 the MPC re-rotated to null mm position errors
     through the failed axis and kicked the rate past 0.5 deg/s (6DOF thr 9
-    delay 4: 105 s -> 34 s in 150 s runs). Same weights (Table 6.2 / 6.5) for
-    every failure case.
+    delay 4: 105 s -> 34 s in 150 s runs). 6DOF weights: ``TUNED_WEIGHTS_6DOF``
+    (3DOF keeps Table 6.5). The same weights for every failure case.
     """
     if variant not in MPC_VARIANTS:
         raise ValueError(f"mpc_variant must be one of {MPC_VARIANTS}, got {variant!r}")
     if variant == "thesis":
         return {"actuation": Actuation.AVERAGED}, {"near_goal_band": None}
-    return {"actuation": Actuation.WINDOWED}, {"near_goal_band": COMPLETION_TOL}
+    pov = {"actuation": Actuation.WINDOWED}
+    if vehicle.dof == 6:
+        pov.update(Q=TUNED_WEIGHTS_6DOF["Q"].copy(), R=TUNED_WEIGHTS_6DOF["R"].copy())
+    return pov, {"near_goal_band": COMPLETION_TOL}
+
+
+# 6DOF weights of the "tuned" variant: Table 6.2 with velocity x 0.3, attitude x 3
+# and R x 3e4.  With the thesis's R = 1 [1/N^2] the control term is negligible
+# (R u_max^2 = 4e-4 per pair and step against Q_r |dr|^2 ~ 10 at the start), so the
+# MPC is nearly time-optimal and spends 0.8 % of a tank in the first 5 s (all six
+# pairs saturated); R = 3e4 makes R u_max^2 = 12 per pair and step, comparable to the
+# initial position term, so the MPC trades time for propellant.  Chosen from a grid
+# (R x {1e3, 3e3, 1e4, 3e4}, Q_r x {1, 3}, Q_v x {0.3, 1}, Q_att x {1, 3, 10},
+# Q_w x {0.3, 1}) scored on seven 6DOF cases (thr 9 delay 0 / 4 / reverse /
+# reverse delay 4, no failure, thr 1, thr 5), as the centre of a plateau where the
+# neighbours (R x 2e4..5e4, Q_v x 0.2..0.5, Q_att x 2..5, Q_w x 0.6..1) all give
+# 35-37 s / 1.50-1.53 % on thr 9 delay 0 (measured in issue 5; README numbers).
+TUNED_WEIGHTS_6DOF = {
+    "Q": np.array([10.0] * 3 + [300.0] * 3 + [30.0] * 3 + [100.0] * 3),
+    "R": np.full(6, 3.0e4),
+}
 
 
 def make_mpc(vehicle, mask, x_ref, opts) -> MPCController:
