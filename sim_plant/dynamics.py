@@ -285,67 +285,131 @@ def _cross(a, b):
 
 
 def _att_sweep6(q, w, tau, Jx, Jy, Jz, sched, normalize):
-    """Scalar RK4 of the attitude (q, w) with torques tau (P, 3); ``sched`` is the
+    """RK4 of the attitude (q, w) with torques tau (P, 3); ``sched`` is the
     per-sub-step (h [s], input scale) list of one MPC step. Returns stage states
-    (P*len(sched)*4, 7), step-end states (P, 7) and quaternion norms (P,)."""
-    q1, q2, q3, q4 = (float(v) for v in q)
+    (P*len(sched)*4, 7), step-end states (P, 7) and quaternion norms (P,).
+
+    Euler's equations do not involve q, so the rates are integrated first (scalar
+    RK4, 3 states). Given the stage rates, qdot = 0.5 Omega(w) q is linear in q:
+    the RK4 stage points are q_{n,i} = M_i q_n with M_1 = I, M_{i+1} = I + c_i h A_i M_i
+    (c = 1/2, 1/2, 1, A_i = 0.5 Omega(w_{n,i})) and q_{n+1} = Phi_n q_n,
+    Phi_n = I + h/6 (A_1 + 2 A_2 M_2 + 2 A_3 M_3 + A_4 M_4) (exactly the RK4 of the
+    full system), computed for all sub-steps at once; only q_{n+1} = Phi_n q_n is chained.
+    """
     w1, w2, w3 = (float(v) for v in w)
     cx, cy, cz = (Jz - Jy) / Jx, (Jx - Jz) / Jy, (Jy - Jx) / Jz
-    stages, ends, norms = [], [], []
-    app = stages.append
-    for t1, t2, t3 in tau:
+    ws, wends = [], []
+    app = ws.append
+    for t1, t2, t3 in tau.tolist():
         b1, b2, b3 = t1 / Jx, t2 / Jy, t3 / Jz
         for h, sc in sched:
             hh = 0.5 * h
             a1, a2, a3 = b1 * sc, b2 * sc, b3 * sc
-            ks = []
-            z = (q1, q2, q3, q4, w1, w2, w3)
-            for c in (hh, hh, h, None):
-                p1, p2, p3, p4, r1, r2, r3 = z
-                app(z)
-                k = (0.5 * (r3 * p2 - r2 * p3 + r1 * p4), 0.5 * (-r3 * p1 + r1 * p3 + r2 * p4),
-                     0.5 * (r2 * p1 - r1 * p2 + r3 * p4), 0.5 * (-r1 * p1 - r2 * p2 - r3 * p3),
-                     a1 - cx * r2 * r3, a2 - cy * r3 * r1, a3 - cz * r1 * r2)
-                ks.append(k)
-                if c is not None:
-                    z = (q1 + c * k[0], q2 + c * k[1], q3 + c * k[2], q4 + c * k[3],
-                         w1 + c * k[4], w2 + c * k[5], w3 + c * k[6])
-            k1, k2, k3, k4 = ks
+            app((w1, w2, w3))
+            k15, k16, k17 = a1 - cx * w2 * w3, a2 - cy * w3 * w1, a3 - cz * w1 * w2
+            r1, r2, r3 = w1 + hh * k15, w2 + hh * k16, w3 + hh * k17
+            app((r1, r2, r3))
+            k25, k26, k27 = a1 - cx * r2 * r3, a2 - cy * r3 * r1, a3 - cz * r1 * r2
+            r1, r2, r3 = w1 + hh * k25, w2 + hh * k26, w3 + hh * k27
+            app((r1, r2, r3))
+            k35, k36, k37 = a1 - cx * r2 * r3, a2 - cy * r3 * r1, a3 - cz * r1 * r2
+            r1, r2, r3 = w1 + h * k35, w2 + h * k36, w3 + h * k37
+            app((r1, r2, r3))
+            k45, k46, k47 = a1 - cx * r2 * r3, a2 - cy * r3 * r1, a3 - cz * r1 * r2
             h6 = h / 6.0
-            q1 += h6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
-            q2 += h6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
-            q3 += h6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
-            q4 += h6 * (k1[3] + 2 * k2[3] + 2 * k3[3] + k4[3])
-            w1 += h6 * (k1[4] + 2 * k2[4] + 2 * k3[4] + k4[4])
-            w2 += h6 * (k1[5] + 2 * k2[5] + 2 * k3[5] + k4[5])
-            w3 += h6 * (k1[6] + 2 * k2[6] + 2 * k3[6] + k4[6])
-        nq = (q1 * q1 + q2 * q2 + q3 * q3 + q4 * q4) ** 0.5 if normalize else 1.0
+            w1 += h6 * (k15 + 2 * k25 + 2 * k35 + k45)
+            w2 += h6 * (k16 + 2 * k26 + 2 * k36 + k46)
+            w3 += h6 * (k17 + 2 * k27 + 2 * k37 + k47)
+        wends.append((w1, w2, w3))
+    P, n_sub = tau.shape[0], len(sched)
+    ns = P * n_sub
+    W = np.array(ws).reshape(ns, 4, 3)
+    hw = 0.5 * W
+    A = np.zeros((ns, 4, 4, 4))
+    A[..., 0, 1], A[..., 0, 2], A[..., 0, 3] = hw[..., 2], -hw[..., 1], hw[..., 0]
+    A[..., 1, 0], A[..., 1, 2], A[..., 1, 3] = -hw[..., 2], hw[..., 0], hw[..., 1]
+    A[..., 2, 0], A[..., 2, 1], A[..., 2, 3] = hw[..., 1], -hw[..., 0], hw[..., 2]
+    A[..., 3, 0], A[..., 3, 1], A[..., 3, 2] = -hw[..., 0], -hw[..., 1], -hw[..., 2]
+    h3 = np.tile([a for a, _ in sched], P)[:, None, None]
+    M = np.empty((ns, 4, 4, 4))
+    M[:, 0] = np.eye(4)
+    K1 = A[:, 0]
+    M[:, 1] = np.eye(4) + 0.5 * h3 * K1
+    K2 = A[:, 1] @ M[:, 1]
+    M[:, 2] = np.eye(4) + 0.5 * h3 * K2
+    K3 = A[:, 2] @ M[:, 2]
+    M[:, 3] = np.eye(4) + h3 * K3
+    K4 = A[:, 3] @ M[:, 3]
+    Phi = np.eye(4) + h3 / 6.0 * (K1 + 2 * K2 + 2 * K3 + K4)
+    # partial products within each step: Pk[j, k] = Phi_{j,k-1} ... Phi_{j,0}
+    Phr = Phi.reshape(P, n_sub, 4, 4)
+    Pk = np.empty((P, n_sub + 1, 4, 4))
+    Pk[:, 0] = np.eye(4)
+    for k in range(n_sub):
+        Pk[:, k + 1] = Phr[:, k] @ Pk[:, k]
+    ends = np.empty((P, 7))
+    norms = np.ones(P)
+    qs = np.empty((P, 4))                                  # q at the step starts
+    qn = np.array(q, dtype=float)
+    for j in range(P):
+        qs[j] = qn
+        qn = Pk[j, n_sub] @ qn
         if normalize:
-            q1, q2, q3, q4 = q1 / nq, q2 / nq, q3 / nq, q4 / nq
-        norms.append(nq)
-        ends.append((q1, q2, q3, q4, w1, w2, w3))
-    return np.array(stages), np.array(ends), np.array(norms)
+            norms[j] = nq = float(np.sqrt(qn @ qn))
+            qn = qn / nq
+        ends[j, 0:4] = qn
+    Q = (Pk[:, :n_sub] @ qs[:, None, :, None]).reshape(ns, 4)   # q at the sub-step starts
+    ends[:, 4:7] = wends
+    Z = np.empty((ns, 4, 7))
+    Z[..., 0:4] = (M @ Q[:, None, :, None])[..., 0]
+    Z[..., 4:7] = W
+    return Z.reshape(4 * ns, 7), ends, norms
 
 
-def _att_sweep3(th, w, alpha, sched):
-    """Scalar RK4 of (theta, w) with angular acceleration alpha (P,) [rad/s^2]
-    scaled per sub-step by ``sched`` (h [s], input scale) of one MPC step."""
-    stages, ends = [], []
-    for b in alpha:
-        for h, sc in sched:
-            hh = 0.5 * h
-            a = b * sc
-            # k1 = (w, a), k2 = k3 = (w + h/2 a, a), k4 = (w + h a, a)
-            stages += [(th, w), (th + hh * w, w + hh * a), (th + hh * (w + hh * a), w + hh * a),
-                       (th + h * (w + hh * a), w + h * a)]
-            th += h / 6.0 * (w + 2 * (w + hh * a) + 2 * (w + hh * a) + (w + h * a))
-            w += h / 6.0 * (a + 2 * a + 2 * a + a)
-        ends.append((th, w))
-    return np.array(stages), np.array(ends)
+_TPLANS: dict = {}
+
+
+def _trans_plan(sched: tuple, P: int) -> dict:
+    """Constant linear maps from the RK4 stage accelerations a (4 P n_sub, d) to the
+    step-end positions and velocities (full-system RK4 with the attitude-dependent
+    acceleration; per sub-step v+ = v + h/6 (a1 + 2 a2 + 2 a3 + a4),
+    r+ = r + h v + h^2/6 (a1 + a2 + a3)):
+        v_j = v_0 + Cv_j . a,   r_j = r_0 + T_j v_0 + Cr_j . a,
+        Cv[j, (n, i)] = [n < N_j] h_n c_i / 6,
+        Cr[j, (n, i)] = [n < N_j] (h_n^2 c'_i / 6 + h_n c_i / 6 (T_{N_j} - T_{n+1})),
+    c = (1, 2, 2, 1), c' = (1, 1, 1, 0), T_k the time at sub-step k, N_j = j n_sub.
+    Cr_b, Cv_b (P, P, 4 n_sub): the same grouped by the control step of the stage."""
+    key = (sched, P)
+    pl = _TPLANS.get(key)
+    if pl is not None:
+        return pl
+    n_sub = len(sched)
+    ns = P * n_sub
+    hs = np.tile([a for a, _ in sched], P)
+    scs = np.tile([b for _, b in sched], P)
+    Tk = np.concatenate([[0.0], np.cumsum(hs)])
+    ci = np.array([1.0, 2.0, 2.0, 1.0])
+    cp = np.array([1.0, 1.0, 1.0, 0.0])
+    Cv = np.zeros((P, ns, 4))
+    Cr = np.zeros((P, ns, 4))
+    for j in range(P):
+        Nj = (j + 1) * n_sub
+        hn = hs[:Nj, None]
+        Cv[j, :Nj] = hn * ci / 6.0
+        Cr[j, :Nj] = hn * hn * cp / 6.0 + hn * ci / 6.0 * (Tk[Nj] - Tk[1:Nj + 1, None])
+    Cv, Cr = Cv.reshape(P, 4 * ns), Cr.reshape(P, 4 * ns)
+    pl = dict(Cv=Cv, Cr=Cr, Cv_b=Cv.reshape(P, P, 4 * n_sub), Cr_b=Cr.reshape(P, P, 4 * n_sub),
+              TN=Tk[np.arange(1, P + 1) * n_sub], hs=hs, sc=scs, sc4=np.repeat(scs, 4),
+              j4=np.repeat(np.arange(ns) // n_sub, 4), n_sub=n_sub)
+    if len(_TPLANS) > 64:
+        _TPLANS.clear()
+    _TPLANS[key] = pl
+    return pl
 
 
 def rollout_sens(x0: np.ndarray, U: np.ndarray, p: RigidBodyParams, h: float, n_sub: int,
-                 normalize: bool = True, sens: bool = True, schedule=None, aux: dict | None = None):
+                 normalize: bool = True, sens: bool = True, schedule=None, aux: dict | None = None,
+                 cache: dict | None = None):
     """States at the MPC step ends and their sensitivities to the controls.
 
     Equivalent to ``x_{j+1} = rk4(f, ., x_j, U[j], p, h, n_sub, normalize)``
@@ -362,6 +426,8 @@ def rollout_sens(x0: np.ndarray, U: np.ndarray, p: RigidBodyParams, h: float, n_
     has length h_i and input s_i * U[j] (e.g. the thrust window, see
     groundstation.mpc.problem.substep_schedule); the step length is sum h_i.
 
+    cache : 6DOF: a dict holding the last forward pass; a call with the same inputs
+    reuses it (e.g. the sensitivities at a point just evaluated without them).
     aux : 3DOF with ``sens`` only: a dict filled with the stage data that
     ``weighted_hessian3`` needs (second derivatives of the step-end positions and
     velocities).
@@ -379,75 +445,72 @@ def rollout_sens(x0: np.ndarray, U: np.ndarray, p: RigidBodyParams, h: float, n_
     P, m = U.shape
     if x0.shape[0] == 6:
         return _rollout3(x0, U, p, tuple(sched), sens, aux)
-    N = P * m
-    ns = P * n_sub                                   # number of sub-steps
-    hs = np.tile([a for a, _ in sched], P)           # (ns,) sub-step lengths [s]
-    sc = np.tile([b for _, b in sched], P)           # (ns,) input scales
-    six = x0.shape[0] == 13
-    Fb = U @ p.D.T                                   # (P, d) body force per step
-    if six:
-        J = p.inertia
-        tau = U @ p.L.T
-        Z, ends, norms = _att_sweep6(x0[6:10], x0[10:13], tau, J[0], J[1], J[2], sched, normalize)
-        Z = Z.reshape(ns, 4, 7)
-        qz = Z[..., 0:4]
-        qv, q4 = qz[..., 0:3], qz[..., 3:4]
-        Fs = (np.repeat(Fb, n_sub, axis=0) * sc[:, None])[:, None, :]          # (ns, 1, 3)
-        s = np.sum(qv * Fs, axis=-1, keepdims=True)
-        qxF = _cross(qv, Fs)
-        acc = ((q4 * q4 - np.sum(qv * qv, -1, keepdims=True)) * Fs + 2 * s * qv
-               + 2 * q4 * qxF + p.f_ext) / p.mass            # (ns, 4, 3)
+    pl = _trans_plan(tuple(sched), P)
+    key = (x0.tobytes(), U.tobytes(), id(p), tuple(sched), normalize)
+    if cache is not None and cache.get("key") == key and cache.get("p") is p:
+        fw = cache["fw"]
     else:
-        alpha = (U @ p.L.T)[:, 0] / p.inertia[0]
-        Z, ends = _att_sweep3(x0[4], x0[5], alpha, sched)
-        Z = Z.reshape(ns, 4, 2)
-        c, sn = np.cos(Z[..., 0:1]), np.sin(Z[..., 0:1])
-        Fs = (np.repeat(Fb, n_sub, axis=0) * sc[:, None])[:, None, :]
-        acc = np.concatenate([c * Fs[..., 0:1] - sn * Fs[..., 1:2],
-                              sn * Fs[..., 0:1] + c * Fs[..., 1:2]], -1) + p.f_ext
-        acc = acc / p.mass
-    d = acc.shape[-1]
-    h1 = hs[:, None]
-    dv = h1 / 6.0 * (acc[:, 0] + 2 * acc[:, 1] + 2 * acc[:, 2] + acc[:, 3])     # (ns, d)
-    v = x0[d:2 * d] + np.concatenate([np.zeros((1, d)), np.cumsum(dv, 0)])      # v_0..v_ns
-    dr = h1 * v[:-1] + h1 * h1 / 6.0 * (acc[:, 0] + acc[:, 1] + acc[:, 2])
-    r = x0[0:d] + np.concatenate([np.zeros((1, d)), np.cumsum(dr, 0)])
-    idx = np.arange(0, ns + 1, n_sub)
-    X = np.empty((P + 1, x0.shape[0]))
-    X[0] = x0
-    X[1:, 0:d] = r[idx[1:]]
-    X[1:, d:2 * d] = v[idx[1:]]
-    X[1:, 2 * d:] = ends
+        fw = _forward6(x0, U, p, sched, normalize, pl)
+        if cache is not None:
+            cache.update(key=key, p=p, fw=fw)
+    X = fw["X"]
     if not sens:
-        return X, None
+        return X.copy(), None
+    return X.copy(), _sens6(x0, U, p, sched, normalize, pl, fw)
 
+
+def _forward6(x0, U, p, sched, normalize, pl):
+    """6DOF forward pass: scalar attitude RK4, batched translational part (``_trans_plan``)."""
+    P = U.shape[0]
+    n_sub = len(sched)
+    ns = P * n_sub
+    J = p.inertia
+    Z, ends, norms = _att_sweep6(x0[6:10], x0[10:13], U @ p.L.T, J[0], J[1], J[2], sched, normalize)
+    qv, q4 = Z[:, 0:3], Z[:, 3:4]                                        # (4 ns, 3), (4 ns, 1)
+    Fs = (U @ p.D.T)[pl["j4"]] * pl["sc4"][:, None]                      # (4 ns, 3) body force
+    sq = np.sum(qv * Fs, axis=-1, keepdims=True)
+    qxF = _cross(qv, Fs)
+    acc = ((q4 * q4 - np.sum(qv * qv, -1, keepdims=True)) * Fs + 2 * sq * qv
+           + 2 * q4 * qxF + p.f_ext) / p.mass                           # (4 ns, 3)
+    X = np.empty((P + 1, 13))
+    X[0] = x0
+    X[1:, 0:3] = x0[0:3] + pl["TN"][:, None] * x0[3:6] + pl["Cr"] @ acc
+    X[1:, 3:6] = x0[3:6] + pl["Cv"] @ acc
+    X[1:, 6:] = ends
+    return dict(X=X, Z=Z.reshape(ns, 4, 7), ends=ends, norms=norms, Fs=Fs, sq=sq, qxF=qxF)
+
+
+def _sens6(x0, U, p, sched, normalize, pl, fw):
+    """6DOF sensitivities d x_j / dU from the forward pass ``fw``."""
+    P, m = U.shape
+    N = P * m
+    n_sub = len(sched)
+    ns = P * n_sub
+    hs, sc = pl["hs"], pl["sc"]
+    Z, ends, norms = fw["Z"], fw["ends"], fw["norms"]
+    J = p.inertia
     # ---- attitude stage Jacobians A_i (ns, 4, na, na) and B_i (na, m)
-    na = Z.shape[-1]
+    na = 7
     A = np.zeros((ns, 4, na, na))
-    if six:
-        q1, q2, q3, q4s = (Z[..., i] for i in range(4))
-        w1, w2, w3 = (Z[..., 4 + i] for i in range(3))
-        cx, cy, cz = (J[2] - J[1]) / J[0], (J[0] - J[2]) / J[1], (J[1] - J[0]) / J[2]
-        hw1, hw2, hw3 = 0.5 * w1, 0.5 * w2, 0.5 * w3
-        hq1, hq2, hq3, hq4 = 0.5 * q1, 0.5 * q2, 0.5 * q3, 0.5 * q4s
-        # 0.5 Omega(w) (d qdot / d q) and 0.5 Xi(q) (d qdot / d w)
-        A[..., 0, 1], A[..., 0, 2], A[..., 0, 3] = hw3, -hw2, hw1
-        A[..., 1, 0], A[..., 1, 2], A[..., 1, 3] = -hw3, hw1, hw2
-        A[..., 2, 0], A[..., 2, 1], A[..., 2, 3] = hw2, -hw1, hw3
-        A[..., 3, 0], A[..., 3, 1], A[..., 3, 2] = -hw1, -hw2, -hw3
-        A[..., 0, 4], A[..., 0, 5], A[..., 0, 6] = hq4, -hq3, hq2
-        A[..., 1, 4], A[..., 1, 5], A[..., 1, 6] = hq3, hq4, -hq1
-        A[..., 2, 4], A[..., 2, 5], A[..., 2, 6] = -hq2, hq1, hq4
-        A[..., 3, 4], A[..., 3, 5], A[..., 3, 6] = -hq1, -hq2, -hq3
-        A[..., 4, 5], A[..., 4, 6] = -cx * w3, -cx * w2
-        A[..., 5, 4], A[..., 5, 6] = -cy * w3, -cy * w1
-        A[..., 6, 4], A[..., 6, 5] = -cz * w2, -cz * w1
-        Bt = np.zeros((na, m))
-        Bt[4:7] = p.L / J[:, None]
-    else:
-        A[..., 0, 1] = 1.0
-        Bt = np.zeros((na, m))
-        Bt[1] = p.L[0] / p.inertia[0]
+    q1, q2, q3, q4s = (Z[..., i] for i in range(4))
+    w1, w2, w3 = (Z[..., 4 + i] for i in range(3))
+    cx, cy, cz = (J[2] - J[1]) / J[0], (J[0] - J[2]) / J[1], (J[1] - J[0]) / J[2]
+    hw1, hw2, hw3 = 0.5 * w1, 0.5 * w2, 0.5 * w3
+    hq1, hq2, hq3, hq4 = 0.5 * q1, 0.5 * q2, 0.5 * q3, 0.5 * q4s
+    # 0.5 Omega(w) (d qdot / d q) and 0.5 Xi(q) (d qdot / d w)
+    A[..., 0, 1], A[..., 0, 2], A[..., 0, 3] = hw3, -hw2, hw1
+    A[..., 1, 0], A[..., 1, 2], A[..., 1, 3] = -hw3, hw1, hw2
+    A[..., 2, 0], A[..., 2, 1], A[..., 2, 3] = hw2, -hw1, hw3
+    A[..., 3, 0], A[..., 3, 1], A[..., 3, 2] = -hw1, -hw2, -hw3
+    A[..., 0, 4], A[..., 0, 5], A[..., 0, 6] = hq4, -hq3, hq2
+    A[..., 1, 4], A[..., 1, 5], A[..., 1, 6] = hq3, hq4, -hq1
+    A[..., 2, 4], A[..., 2, 5], A[..., 2, 6] = -hq2, hq1, hq4
+    A[..., 3, 4], A[..., 3, 5], A[..., 3, 6] = -hq1, -hq2, -hq3
+    A[..., 4, 5], A[..., 4, 6] = -cx * w3, -cx * w2
+    A[..., 5, 4], A[..., 5, 6] = -cy * w3, -cy * w1
+    A[..., 6, 4], A[..., 6, 5] = -cz * w2, -cz * w1
+    Bt = np.zeros((na, m))
+    Bt[4:7] = p.L / J[:, None]
 
     # ---- local sub-step maps, batched over sub-steps: M_i (ns, 4, na, na+m)
     M = np.empty((ns, 4, na, na + m))
@@ -465,70 +528,78 @@ def rollout_sens(x0: np.ndarray, U: np.ndarray, p: RigidBodyParams, h: float, n_
     K[:, 3] = A[:, 3] @ M[:, 3] + Bpad
     PG = M1 + h3 / 6.0 * (K[:, 0] + 2 * K[:, 1] + 2 * K[:, 2] + K[:, 3])
 
-    # ---- chain over sub-steps: S_n = d a_n / d U (attitude rows)
-    Sa = np.zeros((ns + 1, na, N))
+    # ---- chain over sub-steps: S_n = d a_n / d U (attitude rows). Within step j,
+    # S_{j,k+1} = T_{j,k} S_{j,k} + G_{j,k} E_j (T = PG[.., :na], G = PG[.., na:]), so
+    # S_{j,k} = Pi_{j,k} S_{j,0} + gam_{j,k} E_j with Pi, gam built for all steps at once;
+    # then only the step starts are chained (renormalisation at the step ends).
+    PGr = PG.reshape(P, n_sub, na, na + m)
+    Pi = np.empty((P, n_sub + 1, na, na + m))                   # [Pi | gam]
+    Pi[:, 0] = M1
+    for k in range(n_sub):
+        Pi[:, k + 1] = PGr[:, k, :, :na] @ Pi[:, k]
+        Pi[:, k + 1, :, na:] += PGr[:, k, :, na:]
+    Sst = np.zeros((P + 1, na, N))                               # S at the step starts / ends
     Sn = np.zeros((na, N))
-    for n in range(ns):
-        j = n // n_sub
-        Sn = PG[n, :, :na] @ Sn
-        Sn[:, j * m:(j + 1) * m] += PG[n, :, na:]
-        if six and normalize and (n + 1) % n_sub == 0:
+    for j in range(P):
+        Sn = Pi[j, n_sub, :, :na] @ Sn
+        Sn[:, j * m:(j + 1) * m] += Pi[j, n_sub, :, na:]
+        if normalize:
             qn = ends[j, 0:4]
             Sn[0:4] = (Sn[0:4] - np.outer(qn, qn @ Sn[0:4])) / norms[j]
-        Sa[n + 1] = Sn
-    # stage attitude sensitivities: Za_{n,i} = M_i[:, :na] S_n + M_i[:, na:] E_j
-    Za = M[..., :na] @ Sa[:-1, None]                            # (ns, 4, na, N)
+        Sst[j + 1] = Sn
+    # sub-step starts k = 0..n_sub-1 of every step
+    Sa = Pi[:, :n_sub, :, :na] @ Sst[:P, None]                   # (P, n_sub, na, N)
+    Sa5 = Sa.reshape(P, n_sub, na, P, m)
+    Sa5[np.arange(P), :, :, np.arange(P), :] += Pi[:, :n_sub, :, na:]
+    Sa = Sa.reshape(ns, na, N)
+    # stage quaternion sensitivities: Zq_{n,i} = M_i[0:4, :na] S_n + M_i[0:4, na:] E_j
+    Zq = M[:, :, 0:4, :na] @ Sa[:, None]                        # (ns, 4, 4, N)
     jn = np.arange(ns) // n_sub
-    Zr = Za.reshape(ns, 4, na, P, m)
-    Zr[np.arange(ns), :, :, jn, :] += M[..., na:]
+    Zr = Zq.reshape(ns, 4, 4, P, m)
+    Zr[np.arange(ns), :, :, jn, :] += M[:, :, 0:4, na:]
 
-    # ---- translational stage sensitivities d acc_{n,i} / dU
-    if six:
-        # d(C^T F)/dqv = -2 F qv^T + 2 qv F^T + 2 s I - 2 q4 [F x];  d/dq4 = 2 q4 F + 2 qv x F
-        Fm = np.broadcast_to(Fs, qv.shape)
-        Dq = np.empty((ns, 4, 3, 4))
-        Dq[..., 0:3] = 2 * (qv[..., :, None] * Fm[..., None, :] - Fm[..., :, None] * qv[..., None, :])
-        Dq[..., 0:3] += 2 * s[..., None] * np.eye(3)
-        F1, F2, F3 = Fm[..., 0], Fm[..., 1], Fm[..., 2]
-        t4 = 2 * q4[..., 0]
-        Dq[..., 0, 1] += t4 * F3                                 # - 2 q4 [F x]
-        Dq[..., 0, 2] -= t4 * F2
-        Dq[..., 1, 0] -= t4 * F3
-        Dq[..., 1, 2] += t4 * F1
-        Dq[..., 2, 0] += t4 * F2
-        Dq[..., 2, 1] -= t4 * F1
-        Dq[..., 3] = 2 * q4 * Fm + 2 * qxF
-        dacc = Dq @ Za[..., 0:4, :] / p.mass                     # (ns, 4, 3, N)
-        # d acc / du = C^T D / m:  C^T D columns via the same formula applied to D
-        Dc = p.D.T[None, None]                                  # (1, 1, m, 3)
-        qvb, q4b = qv[..., None, :], q4[..., None, :]
-        sD = np.sum(qvb * Dc, -1, keepdims=True)
-        CtD = ((q4b * q4b - np.sum(qvb * qvb, -1, keepdims=True)) * Dc + 2 * sD * qvb
-               + 2 * q4b * _cross(qvb, Dc)) / p.mass           # (ns, 4, m, 3)
-        du = np.swapaxes(CtD, -1, -2)
-    else:
-        th = Z[..., 0]
-        c1, s1 = np.cos(th), np.sin(th)
-        Fx, Fy = Fs[..., 0], Fs[..., 1]
-        dth = np.stack([-s1 * Fx - c1 * Fy, c1 * Fx - s1 * Fy], -1) / p.mass   # (ns, 4, 2)
-        dacc = dth[..., None] * Za[..., 0:1, :]
-        Dx, Dy = p.D[0], p.D[1]
-        du = np.stack([c1[..., None] * Dx - s1[..., None] * Dy,
-                       s1[..., None] * Dx + c1[..., None] * Dy], -2) / p.mass  # (ns, 4, 2, m)
-        if aux is not None:
-            aux.update(t=Za[..., 0, :].copy(), dth=dth, du=du * sc[:, None, None, None], hs=hs, jn=jn,
-                       n_sub=n_sub, P=P, m=m, ath=Z[..., 0])
-    dr_ = dacc.reshape(ns, 4, d, P, m)
-    dr_[np.arange(ns), :, :, jn, :] += du * sc[:, None, None, None]
-    dV = h3 / 6.0 * (dacc[:, 0] + 2 * dacc[:, 1] + 2 * dacc[:, 2] + dacc[:, 3])
-    Sv = np.concatenate([np.zeros((1, d, N)), np.cumsum(dV, 0)])
-    dR = h3 * Sv[:-1] + h3 * h3 / 6.0 * (dacc[:, 0] + dacc[:, 1] + dacc[:, 2])
-    Sr = np.concatenate([np.zeros((1, d, N)), np.cumsum(dR, 0)])
-    S = np.zeros((P + 1, x0.shape[0], N))
-    S[1:, 0:d] = Sr[idx[1:]]
-    S[1:, d:2 * d] = Sv[idx[1:]]
-    S[1:, 2 * d:] = Sa[idx[1:]]
-    return X, S
+    # ---- translational stage sensitivities d acc_s / dU = Dq_s Zq_s / m + C^T D sigma_s / m
+    # d(C^T F)/dqv = -2 F qv^T + 2 qv F^T + 2 s I - 2 q4 [F x];  d/dq4 = 2 q4 F + 2 qv x F
+    Zs = fw["Z"].reshape(4 * ns, 7)
+    qv, q4 = Zs[:, 0:3], Zs[:, 3:4]
+    Fm, sq, qxF = fw["Fs"], fw["sq"], fw["qxF"]
+    Dq = np.empty((4 * ns, 3, 4))
+    Dq[:, :, 0:3] = 2 * (qv[:, :, None] * Fm[:, None, :] - Fm[:, :, None] * qv[:, None, :])
+    F1, F2, F3 = Fm[:, 0], Fm[:, 1], Fm[:, 2]
+    t4 = 2 * q4[:, 0]
+    s2 = 2 * sq[:, 0]
+    Dq[:, 0, 0] += s2
+    Dq[:, 1, 1] += s2
+    Dq[:, 2, 2] += s2
+    Dq[:, 0, 1] += t4 * F3                                 # - 2 q4 [F x]
+    Dq[:, 0, 2] -= t4 * F2
+    Dq[:, 1, 0] -= t4 * F3
+    Dq[:, 1, 2] += t4 * F1
+    Dq[:, 2, 0] += t4 * F2
+    Dq[:, 2, 1] -= t4 * F1
+    Dq[:, :, 3] = 2 * q4 * Fm + 2 * qxF
+    # d acc / du = C^T D / m,  C^T = (q4^2 - |qv|^2) I + 2 qv qv^T + 2 q4 [qv x]
+    Ct = 2 * qv[:, :, None] * qv[:, None, :]
+    dg = q4[:, 0] ** 2 - np.sum(qv * qv, -1)
+    Ct[:, 0, 0] += dg
+    Ct[:, 1, 1] += dg
+    Ct[:, 2, 2] += dg
+    a1, a2, a3 = t4 * qv[:, 0], t4 * qv[:, 1], t4 * qv[:, 2]
+    Ct[:, 0, 1] -= a3
+    Ct[:, 0, 2] += a2
+    Ct[:, 1, 0] += a3
+    Ct[:, 1, 2] -= a1
+    Ct[:, 2, 0] -= a2
+    Ct[:, 2, 1] += a1
+    dacc = (Dq / p.mass) @ Zq.reshape(4 * ns, 4, N)                     # (4 ns, 3, N)
+    du = (Ct @ p.D) * (pl["sc4"] / p.mass)[:, None, None]             # (4 ns, 3, m)
+    dacc.reshape(4 * ns, 3, P, m)[np.arange(4 * ns), :, pl["j4"], :] += du
+    dacc = dacc.reshape(4 * ns, 3 * N)
+    S = np.zeros((P + 1, 13, N))
+    S[1:, 0:3] = (pl["Cr"] @ dacc).reshape(P, 3, N)
+    S[1:, 3:6] = (pl["Cv"] @ dacc).reshape(P, 3, N)
+    S[1:, 6:] = Sst[1:]
+    return S
 
 
 _PLANS3: dict = {}
@@ -543,18 +614,12 @@ def _plan3(p: RigidBodyParams, sched: tuple, P: int, m: int) -> dict:
     (th, w), (th + h/2 w, w + h/2 a), (th + h/2 (w + h/2 a), w + h/2 a),
     (th + h (w + h/2 a), w + h a)) and the step ends are affine in
     (theta_0, w_0, U): rows [c_th0, c_w0, t (N)]. r and v at the step ends are
-    linear in the stage accelerations a_s (full-system RK4 with att-dependent acc):
-        v_j = v_0 + Cv_j . a,   r_j = r_0 + T_j v_0 + Cr_j . a,
-        Cv[j, (n, i)] = [n < N_j] h_n c_i / 6,
-        Cr[j, (n, i)] = [n < N_j] (h_n^2 c'_i / 6 + h_n c_i / 6 (T_{N_j} - T_{n+1})),
-    c = (1, 2, 2, 1), c' = (1, 1, 1, 0), T_k the time at sub-step k, N_j = j n_sub.
+    linear in the stage accelerations (``_trans_plan``).
     """
     key = (id(p), sched, P, m)
     pl = _PLANS3.get(key)
     if pl is not None and pl["p"] is p:
         return pl
-    n_sub = len(sched)
-    ns = P * n_sub
     N = P * m
     Lj = p.L[0] / p.inertia[0]                        # (m,) alpha per unit u
     nb = 2 + P                                        # basis [theta_0, w_0, alpha_0..alpha_{P-1}]
@@ -578,25 +643,7 @@ def _plan3(p: RigidBodyParams, sched: tuple, P: int, m: int) -> dict:
         C = np.asarray(C)
         return C[:, 0], C[:, 1], (C[:, 2:, None] * Lj[None, None, :]).reshape(C.shape[0], N)
 
-    hs = np.tile([a for a, _ in sched], P)
-    scs = np.tile([b for _, b in sched], P)
-    Tk = np.concatenate([[0.0], np.cumsum(hs)])
-    ci = np.array([1.0, 2.0, 2.0, 1.0])
-    cp = np.array([1.0, 1.0, 1.0, 0.0])
-    jn = np.arange(ns) // n_sub
-    Cv = np.zeros((P, ns, 4))
-    Cr = np.zeros((P, ns, 4))
-    for j in range(P):
-        Nj = (j + 1) * n_sub
-        hn = hs[:Nj, None]
-        Cv[j, :Nj] = hn * ci / 6.0
-        Cr[j, :Nj] = hn * hn * cp / 6.0 + hn * ci / 6.0 * (Tk[Nj] - Tk[1:Nj + 1, None])
-    pl = dict(p=p, st=toU(st_th), end_th=toU(end_th), end_w=toU(end_w), Cv=Cv.reshape(P, 4 * ns),
-              Cr=Cr.reshape(P, 4 * ns), TN=Tk[np.arange(1, P + 1) * n_sub], sc4=np.repeat(scs, 4),
-              j4=np.repeat(jn, 4), P=P, m=m)
-    # block-sum helpers: stage s belongs to control step j4[s]
-    pl["Cv_b"] = pl["Cv"].reshape(P, P, 4 * n_sub)    # (j, k, stage within step k)
-    pl["Cr_b"] = pl["Cr"].reshape(P, P, 4 * n_sub)
+    pl = dict(_trans_plan(sched, P), p=p, st=toU(st_th), end_th=toU(end_th), end_w=toU(end_w), P=P, m=m)
     if len(_PLANS3) > 64:
         _PLANS3.clear()
     _PLANS3[key] = pl

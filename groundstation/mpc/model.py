@@ -97,7 +97,8 @@ class Model:
     """Evaluates residuals and constraints of one MPC problem at scaled controls z.
 
     Built by ``MPCProblem.model(x0, x_ref)``; holds no mutable state besides
-    the inputs.
+    the inputs and a cache of the last 6DOF forward pass (so that derivatives at
+    a point just evaluated without them cost only the sensitivity part).
     """
 
     def __init__(self, params, h: float, n_sub: int, horizon: int, sqrtQ: np.ndarray,
@@ -111,11 +112,12 @@ class Model:
         self.sqrtQ, self.sqrtR, self.umax, self.rows, self.att = sqrtQ, sqrtR, umax, rows, att
         self.x0, self.x_ref, self.normalize = x0, x_ref, normalize
         self.m = sqrtR.size
+        self._fwd: dict = {}          # last 6DOF forward pass (rollout_sens cache)
 
     def rollout(self, z: np.ndarray, sens: bool, aux: dict | None = None):
         U = (self.umax * z).reshape(self.P, self.m)
         return rollout_sens(self.x0, U, self.params, self.h, self.n_sub, self.normalize, sens,
-                            schedule=self.schedule, aux=aux)
+                            schedule=self.schedule, aux=aux, cache=self._fwd)
 
     @property
     def has_hessian(self) -> bool:

@@ -268,10 +268,9 @@ def sqp(evaluate: Callable[[np.ndarray, bool], Evaluation], x0: np.ndarray, lo: 
             if over():
                 break
             xt = np.clip(x + a * p, lo, hi)
-            et = evaluate(xt, bt == 0)             # full steps are usually taken: derive at once
+            et = evaluate(xt, False)               # derivatives only once accepted (below)
             if np.isfinite(et.f) and merit(et) <= phi0 + 1e-4 * a * D:
-                accepted, x_new = True, xt
-                ev_new = et if bt == 0 else None
+                accepted, x_new, ev_new = True, xt, None
                 break
             if bt == 0 and ne and et.c_eq is not None and np.isfinite(et.f):
                 # second-order correction: re-solve with c <- c(x + p) - C p
