@@ -118,3 +118,43 @@ def test_variant_weights():
         np.testing.assert_array_equal(tu.R, TUNED_WEIGHTS_6DOF["R"])
     t3 = make_mpc(v3, v3.mask([5]), np.zeros(6), SimpleNamespace()).problem
     np.testing.assert_array_equal(t3.R, [1000, 1000, 500])     # Table 6.5 (3DOF unchanged)
+
+
+def test_tuned_keeps_near_feasible_best_guess_over_restart():
+    """A 6DOF solve (thr 9 failed) from a noisy state beside the goal (recorded at t = 32 s of
+    `sim --controller mpc --failed 9 --noise`) whose warm-started SQP ends with a terminal
+    residual of ~2e-4: the tuned variant (feas_tol = TUNED_FEAS_TOL) returns that best guess
+    (the cost of the solve without restarts) instead of a restart plan that is feasible but
+    worse; the plan stays inside the 5 deg completion band."""
+    import dataclasses
+    from types import SimpleNamespace
+
+    from groundstation.maneuvers import maneuver
+    from groundstation.metrics import errors
+    from groundstation.mpc.controller import TUNED_FEAS_TOL, make_mpc
+    from sim_plant.vehicle import load_vehicle
+
+    x = np.array([3.0360116825153133e-01, 2.9425944712030372e-01, 3.0360959522809244e-01, 2.8929512893489858e-04,
+                  8.0532250976172656e-04, 6.1687306522747586e-04, -2.6743983274400945e-02, 1.3474091158247813e-02,
+                  1.8345819487241122e-02, 9.9938312930198070e-01, 2.1808600181019020e-02, -1.0801104968790596e-03,
+                  -1.5853224118077904e-02])
+    ws = np.array([
+        [-2.7129905736976369e-04, -2.5616034848520083e-04, 9.5687407394756121e-05, -4.2577038139493550e-04,
+         -6.6434836800873670e-04, -1.7435139343410243e-04],
+        [-1.0933035754421240e-04, -9.9152638220788815e-05, 1.0583285332665800e-05, -3.0892124091552503e-04,
+         -3.6096086991158874e-04, -1.2587151500549105e-05],
+        [4.2055293012536316e-05, 4.6208784069523834e-05, 0.0, -1.4068637354479571e-04,
+         -4.0120581999726450e-05, 1.0670668738226473e-04],
+        [1.8877960824316206e-04, 1.8975242601336413e-04, 0.0, -3.3813128366200607e-05,
+         2.2789888426391177e-04, 2.7125842378887912e-04],
+        [0.0] * 6])
+    v = load_vehicle("6dof")
+    _, x_ref = maneuver(6, "representative")
+    pr = make_mpc(v, v.mask([9]), x_ref, SimpleNamespace()).problem
+    assert pr.feas_tol == TUNED_FEAS_TOL
+    res = pr.solve(x, x_ref, warm_start=ws)
+    alone = dataclasses.replace(pr, restarts=0).solve(x, x_ref, warm_start=ws)
+    assert 1e-6 < res.violation <= TUNED_FEAS_TOL         # a best guess, not a feasible point
+    assert res.cost == pytest.approx(alone.cost, rel=1e-12)
+    assert max(errors(6, xx, x_ref)[1] for xx in res.X) <= 5.0
+    assert np.all(res.U[:, 2] >= 0.0)                      # pair 3's negative side is thruster 9

@@ -238,11 +238,21 @@ def variant_settings(vehicle, variant: str = "tuned") -> tuple[dict, dict]:
         raise ValueError(f"mpc_variant must be one of {MPC_VARIANTS}, got {variant!r}")
     if variant == "thesis":
         return {"actuation": Actuation.AVERAGED}, {"near_goal_band": None}
-    pov = {"actuation": Actuation.WINDOWED}
+    pov = {"actuation": Actuation.WINDOWED, "feas_tol": TUNED_FEAS_TOL}
     if vehicle.dof == 6:
         pov.update(Q=TUNED_WEIGHTS_6DOF["Q"].copy(), R=TUNED_WEIGHTS_6DOF["R"].copy())
     return pov, {"near_goal_band": COMPLETION_TOL}
 
+
+# Terminal residual [units of e: m, m/s, quaternion vector, rad/s] below which the tuned
+# variant takes a solve as feasible and tries no restart (MPCProblem.feas_tol; the thesis
+# variant and the benchmark keep 1e-6).  Far inside the completion band (SPEC 5), so the
+# elastic best guess is as good as a feasible plan, and a restart from a random point,
+# preferred for being feasible, can be a far worse plan: in a noisy 6DOF run (thr 9,
+# --noise, t = 32 s) the warm solve ended at residual 2.1e-4 with J = 0.057; the restart
+# that won had J = 131 (a 360 deg tumble beside the goal: q -> -q has a zero error vector
+# part) with the solver of commit 10933d4, J = 0.85 and a 6 deg excursion with the later one.
+TUNED_FEAS_TOL = 1e-3
 
 # 6DOF weights of the "tuned" variant: Table 6.2 with velocity x 0.3, attitude x 3
 # and R x 3e4.  With the thesis's R = 1 [1/N^2] the control term is negligible
