@@ -251,7 +251,8 @@ class MPCProblem:
         # restart points: U = 0 first when the solve was warm-started (a shifted
         # warm start can sit in a poor basin; U = 0 is the thesis's cold start),
         # then seeded pseudo-random points in the box
-        starts = ([np.clip(np.zeros(P * m), zlo, zhi)] if warm_start is not None else [])
+        zero = np.clip(np.zeros(P * m), zlo, zhi)
+        starts = [zero] if warm_start is not None and not np.array_equal(np.clip(z0, zlo, zhi), zero) else []
         for i in range(self.restarts):
             if self._rank(res, cw)[0] == 0:
                 break

@@ -83,10 +83,21 @@ def violation(x, A_eq, b_eq, A_in, b_in, lo, hi) -> float:
     return float(max(v))
 
 
+try:                                   # numpy's LU gufunc without the np.linalg.solve wrapper
+    from numpy.linalg import _umath_linalg as _ul  # (half the call overhead on these small systems)
+
+    def _lu_solve(K, rhs):
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            return _ul.solve1(K, rhs, signature="dd->d")  # NaN (no exception) if singular
+except (ImportError, AttributeError):  # pragma: no cover - other numpy builds
+    def _lu_solve(K, rhs):
+        return np.linalg.solve(K, rhs)
+
+
 def _solve_kkt(K, rhs):
     try:
-        sol = np.linalg.solve(K, rhs)
-        if np.all(np.isfinite(sol)):
+        sol = _lu_solve(K, rhs)
+        if np.isfinite(sol).all():
             return sol
     except np.linalg.LinAlgError:
         pass
@@ -102,7 +113,6 @@ def _active_set(H, g, A_eq, b_eq, A_in, b_in, lo, hi, x, side, W_in, max_iter, t
     W_in = list(W_in)
     lam = np.zeros(ne + len(W_in))
     gscale = 1.0 + np.max(np.abs(g), initial=0.0)
-    fin_hi, fin_lo = np.isfinite(hi), np.isfinite(lo)
     ni = A_in.shape[0]
     it = 0
     # per-iteration numpy overhead matters here (30-50 variables, hundreds of
@@ -144,20 +154,18 @@ def _active_set(H, g, A_eq, b_eq, A_in, b_in, lo, hi, x, side, W_in, max_iter, t
                 W_in.pop(ji)
             continue
         # ratio test over free variables and inactive inequality rows (every
-        # divisor below is > 0: p > 0, p < 0, A_in p > 1e-14 |p| with |p| > 0)
+        # divisor below is > 0: p > 0, p < 0, A_in p > 1e-14 |p| with |p| > 0);
+        # p = 0 on fixed variables, so pF != 0 selects the moving free ones
         alpha, block = 1.0, None
-        up = np.flatnonzero(free & (p > 0) & fin_hi)
-        if up.size:
-            ra = (hi[up] - x[up]) / p[up]
+        pF = sol[:nF]
+        mv = pF != 0.0
+        if mv.any():
+            im, pm = idx[mv], pF[mv]
+            pos = pm > 0
+            ra = (np.where(pos, hi[im], lo[im]) - x[im]) / pm     # +inf for an infinite bound
             k = int(np.argmin(ra))
             if ra[k] < alpha:
-                alpha, block = max(ra[k], 0.0), ("b", int(up[k]), 1)
-        dn = np.flatnonzero(free & (p < 0) & fin_lo)
-        if dn.size:
-            ra = (lo[dn] - x[dn]) / p[dn]
-            k = int(np.argmin(ra))
-            if ra[k] < alpha:
-                alpha, block = max(ra[k], 0.0), ("b", int(dn[k]), -1)
+                alpha, block = max(float(ra[k]), 0.0), ("b", int(im[k]), 1 if pos[k] else -1)
         if ni:
             inact = np.ones(ni, bool)
             inact[W_in] = False

@@ -38,7 +38,8 @@ class HessianKind(Enum):
     BFGS = "bfgs"                      # damped BFGS (thesis App. B.1)
     STRUCTURED = "structured"          # Gauss-Newton + SR1 secant model of the rest (needs r, Jr)
     EXACT = "exact"                    # Gauss-Newton + exact second-order term (Evaluation.hess2);
-                                       # STRUCTURED where an evaluation has no hess2
+                                       # STRUCTURED where an evaluation has no hess2 (but r),
+                                       # plain Gauss-Newton where it has neither
 
 
 class SQPStatus(Enum):
@@ -82,7 +83,7 @@ class SQPOptions:
     before returning INFEASIBLE (a stationary point of the infeasibility).
     """
 
-    hessian: HessianKind = HessianKind.GAUSS_NEWTON
+    hessian: HessianKind = HessianKind.EXACT
     max_iter: int = 100
     tol: float = 1e-9
     ctol: float = 1e-9
@@ -156,6 +157,7 @@ def sqp(evaluate: Callable[[np.ndarray, bool], Evaluation], x0: np.ndarray, lo: 
     B = np.eye(n)
     A2 = np.zeros((n, n))                # structured second-order term (STRUCTURED)
     full_prev = False                    # last step was a full step (use A2 only then)
+    consistent = ne == 0                 # last QP needed no slacks (EXACT: second-order term on)
     lam_eq, lam_in = np.zeros(ne), np.zeros(ni)
     status = SQPStatus.MAX_ITER
     qp_its = 0
@@ -170,7 +172,7 @@ def sqp(evaluate: Callable[[np.ndarray, bool], Evaluation], x0: np.ndarray, lo: 
     def merit(e: Evaluation) -> float:
         return e.f + nu * _viol(e)[0]
 
-    def qp_step(e: Evaluation, H: np.ndarray, ceq_rhs: np.ndarray | None):
+    def qp_step(e: Evaluation, H: np.ndarray, ceq_rhs: np.ndarray | None, p_start: np.ndarray | None = None):
         # variables [p (n), s+ (ne), s- (ne)]
         m = n + 2 * ne
         Hq = np.zeros((m, m))
@@ -181,13 +183,16 @@ def sqp(evaluate: Callable[[np.ndarray, bool], Evaluation], x0: np.ndarray, lo: 
         Aeq = np.hstack([e.J_eq, -np.eye(ne), np.eye(ne)]) if ne else None
         lo_q = np.concatenate([lo - x, np.zeros(2 * ne)])
         hi_q = np.concatenate([hi - x, np.full(2 * ne, np.inf)])
-        p0 = np.zeros(n)
+        p0 = np.zeros(n) if p_start is None else p_start.copy()
         if ne:
             # start at the least-norm correction of the linearised constraint on the
-            # variables off their bounds, so that few slacks start positive
-            free = (x > lo) & (x < hi)
+            # variables off their bounds, so that few slacks start positive (the
+            # second-order correction starts from the step it corrects: its bounds
+            # are already the right working set)
+            xs = x + p0
+            free = (xs > lo) & (xs < hi)
             if free.any():
-                p0[free] = np.linalg.lstsq(e.J_eq[:, free], -c, rcond=None)[0]
+                p0[free] += np.linalg.lstsq(e.J_eq[:, free], -(c + e.J_eq @ p0), rcond=None)[0]
                 p0 = np.clip(p0, lo - x, hi - x)
             rho = c + e.J_eq @ p0
             rho[np.abs(rho) < 1e-14 * (1.0 + np.abs(c))] = 0.0
@@ -209,7 +214,10 @@ def sqp(evaluate: Callable[[np.ndarray, bool], Evaluation], x0: np.ndarray, lo: 
         else:
             H = 2.0 * ev.Jr.T @ ev.Jr
             dmax = 1.0 + np.max(np.abs(np.diag(H)))
-            if options.hessian is HessianKind.EXACT and ev.hess2 is not None:
+            if options.hessian is HessianKind.EXACT and ev.hess2 is not None and consistent:
+                # exact term only once the linearised constraints are consistent: in the
+                # elastic (infeasible) phase the multipliers are the penalty nu, not
+                # estimates, and the indefinite term only adds QP work (B_ii)
                 H = _convexify(H, ev.hess2(lam_eq, lam_in), options.eig_floor)
             elif options.hessian in (HessianKind.STRUCTURED, HessianKind.EXACT) and full_prev:
                 # H = 2 Jr^T Jr + A, A ~ 2 sum r_i nabla^2 r_i + sum lam_j nabla^2 c_j
@@ -221,6 +229,7 @@ def sqp(evaluate: Callable[[np.ndarray, bool], Evaluation], x0: np.ndarray, lo: 
         p = q.x[:n]
         s = q.x[n:n + ne] + q.x[n + ne:] if ne else np.zeros(0)
         lam_eq = q.lam_eq if ne else lam_eq
+        consistent = not ne or float(np.sum(s)) <= options.ctol
         lam_in = q.lam_in if ni else lam_in
         v1, vm = _viol(ev)
         pn = float(np.max(np.abs(p), initial=0.0))
@@ -274,7 +283,7 @@ def sqp(evaluate: Callable[[np.ndarray, bool], Evaluation], x0: np.ndarray, lo: 
                 break
             if bt == 0 and ne and et.c_eq is not None and np.isfinite(et.f):
                 # second-order correction: re-solve with c <- c(x + p) - C p
-                qs = qp_step(ev, H, et.c_eq - ev.J_eq @ p)
+                qs = qp_step(ev, H, et.c_eq - ev.J_eq @ p, p_start=p)
                 qp_its += qs.iterations
                 xs = np.clip(x + qs.x[:n], lo, hi)
                 es = evaluate(xs, False)
@@ -295,8 +304,8 @@ def sqp(evaluate: Callable[[np.ndarray, bool], Evaluation], x0: np.ndarray, lo: 
             best = (x.copy(), ev)
             status = SQPStatus.CONVERGED
             break
-        if options.hessian is HessianKind.STRUCTURED or (options.hessian is HessianKind.EXACT
-                                                          and ev_new.hess2 is None):
+        if ev_new.r is not None and (options.hessian is HessianKind.STRUCTURED or (
+                options.hessian is HessianKind.EXACT and ev_new.hess2 is None)):
             # Secant pair of the non-Gauss-Newton part (Dennis-Gay-Welsch):
             #   y# = 2 (Jr+ - Jr)^T r+ + (C+ - C)^T lam_eq + (G+ - G)^T lam_in ~ A s
             # SR1 update  A += (y# - A s)(y# - A s)^T / ((y# - A s)^T s), skipped when
