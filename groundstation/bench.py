@@ -9,6 +9,8 @@ IPOPT with exact derivatives (optional: skipped with a message if casadi is
 not importable). CasADi traces the project's own ``sim_plant.dynamics.f``
 (object arrays of SX scalars), so there is still one copy of the equations of
 motion. Also thesis Table 5.1: Rosenbrock s.t. x1^2 + x2^2 <= 1.5 from [-1.5, 0].
+The solvers of one instance are timed in interleaved rounds (``_interleaved``), so
+that load from other processes on the VM affects their ratio as little as possible.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from groundstation.mpc.blas import single_thread_blas
 from groundstation.mpc.model import AttitudeError
 from groundstation.mpc.problem import MPCProblem
 from groundstation.mpc.sqp import Evaluation, HessianKind, SQPOptions, sqp
@@ -222,36 +225,64 @@ def _timed(fn, reps: int) -> dict:
     return out
 
 
+def _interleaved(fns: dict, reps: dict) -> dict:
+    """Time several solvers on one instance in interleaved rounds (round k runs every
+    solver that still has repetitions left), so that a change of machine load during
+    the run hits all of them alike; per solver as ``_timed``."""
+    times = {s: [] for s in fns}
+    out = {}
+    for k in range(max(reps.values())):
+        for s, fn in fns.items():
+            if k < reps[s]:
+                t = time.perf_counter()
+                out[s] = fn()
+                times[s].append((time.perf_counter() - t) * 1e3)
+    rows = {}
+    for s in fns:
+        row = dict(out[s])
+        row["median_ms"] = float(np.median(times[s]))
+        row["p95_ms"] = float(np.percentile(times[s], 95))
+        row["repeats"] = reps[s]
+        rows[s] = row
+    return rows
+
+
 def run(reps: int = 20, slow_reps: int = 3, ipopt_reps: int = 10, progress=None) -> dict:
+    # single-threaded BLAS as the controller uses it (groundstation.mpc.blas) and as the
+    # reference run did (mpc-benchmark.md); 2 OpenBLAS threads on these 30 x 30 matrices
+    # only add wake-up latency, and badly so when another process loads the second core
+    single_thread_blas()
     try:
         import casadi  # noqa: F401
         have_casadi = True
     except ImportError:
         have_casadi = False
     insts = instances()
-    jobs = [(i, s) for i in insts for s in ("sqp", "slsqp_fd") + (("ipopt",) if have_casadi else ())]
-    jobs += [(None, "rosenbrock")]
     result: dict = {"instances": {}, "reference_check": check_reference(),
                     "skipped": [] if have_casadi else ["ipopt: casadi not importable (pip install casadi)"]}
     cache: dict = {}
-    for n, (inst, s) in enumerate(jobs):
+    total = len(insts) + 1
+    for n, inst in enumerate(insts):
         if progress:
-            progress(n, len(jobs), f"{inst.name if inst else 'rosenbrock'} / {s}")
-        if s == "rosenbrock":
-            result["rosenbrock"] = {
-                "sqp_bfgs": _timed(lambda: rosenbrock(HessianKind.BFGS), reps),
-                "sqp_gauss_newton": _timed(lambda: rosenbrock(HessianKind.GAUSS_NEWTON), reps),
-                "slsqp": _timed(rosenbrock_slsqp, reps)}
-            continue
-        fn = {"sqp": lambda i=inst: solve_sqp(i), "slsqp_fd": lambda i=inst: solve_slsqp(i),
-              "ipopt": lambda i=inst: solve_ipopt(i, cache)}[s]
-        if s == "ipopt":
-            fn()                                    # build (graph + solver) outside the timing
-        row = _timed(fn, {"sqp": reps, "slsqp_fd": slow_reps, "ipopt": ipopt_reps}[s])
-        row["rel_error_vs_best"] = abs(row["cost"] - BEST[inst.name]) / BEST[inst.name]
-        result["instances"].setdefault(inst.name, {})[s] = row
+            progress(n, total, inst.name)
+        fns = {"sqp": lambda i=inst: solve_sqp(i), "slsqp_fd": lambda i=inst: solve_slsqp(i)}
+        nrep = {"sqp": reps, "slsqp_fd": slow_reps}
+        if have_casadi:
+            fns["ipopt"] = lambda i=inst: solve_ipopt(i, cache)
+            nrep["ipopt"] = ipopt_reps
+            fns["ipopt"]()                          # build (graph + solver) outside the timing
+        rows = _interleaved(fns, nrep)
+        for row in rows.values():
+            row["rel_error_vs_best"] = abs(row["cost"] - BEST[inst.name]) / BEST[inst.name]
+        result["instances"][inst.name] = rows
     if progress:
-        progress(len(jobs), len(jobs), "done")
+        progress(len(insts), total, "rosenbrock")
+    result["rosenbrock"] = {
+        "sqp_bfgs": _timed(lambda: rosenbrock(HessianKind.BFGS), reps),
+        "sqp_gauss_newton": _timed(lambda: rosenbrock(HessianKind.GAUSS_NEWTON), reps),
+        "slsqp": _timed(rosenbrock_slsqp, reps)}
+    if progress:
+        progress(total, total, "done")
     return result
 
 
