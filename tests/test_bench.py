@@ -16,4 +16,4 @@ def test_interleaved_rounds_alternate_solvers_and_count_repeats():
     assert calls == ["a", "b", "c", "a", "c", "a"]
     assert {s: r["repeats"] for s, r in rows.items()} == {"a": 3, "b": 1, "c": 2}
     assert rows["a"]["cost"] == 6.0 and rows["b"]["cost"] == 2.0   # the last call's result
-    assert all(r["median_ms"] >= 0.0 and r["p95_ms"] >= r["median_ms"] * 0 for r in rows.values())
+    assert all(0.0 <= r["median_ms"] <= r["p95_ms"] for r in rows.values())
