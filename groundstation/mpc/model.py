@@ -63,12 +63,14 @@ def error(x: np.ndarray, x_ref: np.ndarray, att: AttitudeError) -> tuple[np.ndar
     return e, E
 
 
-def errors(X: np.ndarray, x_ref: np.ndarray, att: AttitudeError) -> tuple[np.ndarray, np.ndarray]:
-    """Errors (k, ne) and Jacobians (k, ne, nx) at states X (k, nx), vectorised."""
+def errors(X: np.ndarray, x_ref: np.ndarray, att: AttitudeError,
+           E6: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Errors (k, ne) and Jacobians (k, ne, nx) at states X (k, nx), vectorised.
+    E6: the (constant) 6DOF error Jacobian at x_ref if already known."""
     k = X.shape[0]
     if X.shape[1] == 13:
         # vec(q_e) = q4 qr_v - qr4 q_v + qr_v x q_v = E_q q  (linear in q)
-        E1 = error(X[0], x_ref, att)[1]
+        E1 = error(X[0], x_ref, att)[1] if E6 is None else E6
         e = X[:, 0:13] @ E1.T
         e[:, 0:6] -= x_ref[0:6]
         e[:, 9:12] -= x_ref[10:13]
@@ -112,6 +114,8 @@ class Model:
         self.sqrtQ, self.sqrtR, self.umax, self.rows, self.att = sqrtQ, sqrtR, umax, rows, att
         self.x0, self.x_ref, self.normalize = x0, x_ref, normalize
         self.m = sqrtR.size
+        # 6DOF: the error is linear in the state, its Jacobian depends on x_ref only
+        self._E6 = error(x0, x_ref, att)[1] if x0.shape[0] == 13 else None
         self._fwd: dict = {}          # last 6DOF forward pass (rollout_sens cache)
 
     def rollout(self, z: np.ndarray, sens: bool, aux: dict | None = None):
@@ -132,7 +136,7 @@ class Model:
         (N, N) for weights W (P, ne)."""
         aux = {} if hess and derivatives and self.has_hessian else None
         X, S = self.rollout(z, derivatives, aux)
-        e, E = errors(X[1:], self.x_ref, self.att)
+        e, E = errors(X[1:], self.x_ref, self.att, self._E6)
         re = e * self.sqrtQ
         ru = (self.umax * z).reshape(self.P, self.m) * self.sqrtR
         r = np.concatenate([re.ravel(), ru.ravel()])
