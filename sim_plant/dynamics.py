@@ -377,8 +377,7 @@ def _trans_plan(sched: tuple, P: int) -> dict:
         v_j = v_0 + Cv_j . a,   r_j = r_0 + T_j v_0 + Cr_j . a,
         Cv[j, (n, i)] = [n < N_j] h_n c_i / 6,
         Cr[j, (n, i)] = [n < N_j] (h_n^2 c'_i / 6 + h_n c_i / 6 (T_{N_j} - T_{n+1})),
-    c = (1, 2, 2, 1), c' = (1, 1, 1, 0), T_k the time at sub-step k, N_j = j n_sub.
-    Cr_b, Cv_b (P, P, 4 n_sub): the same grouped by the control step of the stage."""
+    c = (1, 2, 2, 1), c' = (1, 1, 1, 0), T_k the time at sub-step k, N_j = j n_sub."""
     key = (sched, P)
     pl = _TPLANS.get(key)
     if pl is not None:
@@ -398,7 +397,7 @@ def _trans_plan(sched: tuple, P: int) -> dict:
         Cv[j, :Nj] = hn * ci / 6.0
         Cr[j, :Nj] = hn * hn * cp / 6.0 + hn * ci / 6.0 * (Tk[Nj] - Tk[1:Nj + 1, None])
     Cv, Cr = Cv.reshape(P, 4 * ns), Cr.reshape(P, 4 * ns)
-    pl = dict(Cv=Cv, Cr=Cr, Cv_b=Cv.reshape(P, P, 4 * n_sub), Cr_b=Cr.reshape(P, P, 4 * n_sub),
+    pl = dict(Cv=Cv, Cr=Cr,
               TN=Tk[np.arange(1, P + 1) * n_sub], hs=hs, sc=scs, sc4=np.repeat(scs, 4),
               j4=np.repeat(np.arange(ns) // n_sub, 4), n_sub=n_sub)
     if len(_TPLANS) > 64:
@@ -683,13 +682,12 @@ def _rollout3(x0, U, p, sched, sens, aux):
     du = np.empty((th.size, 2, m))
     du[:, 0] = (c[:, None] * Dx - sn[:, None] * Dy) * scm
     du[:, 1] = (sn[:, None] * Dx + c[:, None] * Dy) * scm
+    dacc = dth[:, :, None] * T[:, None, :]                             # (4 ns, 2, N)
+    dacc.reshape(th.size, 2, P, m)[np.arange(th.size), :, pl["j4"], :] += du
+    dacc = dacc.reshape(th.size, 2 * N)
     S = np.zeros((P + 1, 6, N))
-    for k, C in ((0, pl["Cr"]), (2, pl["Cv"])):
-        # sum_s C[j, s] dth_s t_s^T  ->  ((C[:, :, None] * dth) (P, 4ns, 2)) contracted with T
-        S[1:, k:k + 2] = ((C[:, :, None] * dth[None]).transpose(0, 2, 1).reshape(2 * P, -1) @ T).reshape(P, 2, N)
-        Cb = pl["Cr_b" if k == 0 else "Cv_b"]                      # (P, P, 4 n_sub)
-        blk = np.einsum("jkl,kldm->jdkm", Cb, du.reshape(P, -1, 2, m))   # (P, 2, P, m)
-        S[1:, k:k + 2] += blk.reshape(P, 2, N)
+    S[1:, 0:2] = (pl["Cr"] @ dacc).reshape(P, 2, N)
+    S[1:, 2:4] = (pl["Cv"] @ dacc).reshape(P, 2, N)
     S[1:, 4] = Te
     S[1:, 5] = Tw
     if aux is not None:

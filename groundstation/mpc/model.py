@@ -116,6 +116,7 @@ class Model:
         self.m = sqrtR.size
         # 6DOF: the error is linear in the state, its Jacobian depends on x_ref only
         self._E6 = error(x0, x_ref, att)[1] if x0.shape[0] == 13 else None
+        self._Ju = np.diag(np.tile(sqrtR, horizon) * umax)      # d (R^1/2 u) / dz, constant
         self._fwd: dict = {}          # last 6DOF forward pass (rollout_sens cache)
 
     def rollout(self, z: np.ndarray, sens: bool, aux: dict | None = None):
@@ -143,11 +144,16 @@ class Model:
         c = e[-1, self.rows]
         if not derivatives:
             return r, None, c, None, X
-        dE = (E @ S[1:]) * self.umax                     # (P, ne, N) d e_j / dz
         N = z.size
+        if X.shape[1] == 6:
+            # 3DOF: E = I except d e_th / d th (per step)
+            dE = S[1:] * self.umax                       # (P, ne, N) d e_j / dz
+            dE[:, 4] *= E[:, 4, 4, None]
+        else:
+            dE = (E @ S[1:]) * self.umax
         Jr = np.empty((r.size, N))
         Jr[:re.size] = (dE * self.sqrtQ[:, None]).reshape(-1, N)
-        Jr[re.size:] = np.diag(np.tile(self.sqrtR, self.P) * self.umax)
+        Jr[re.size:] = self._Ju
         Jc = dE[-1, self.rows]
         if aux is None:
             return r, Jr, c, Jc, X

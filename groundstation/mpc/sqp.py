@@ -123,6 +123,21 @@ def _viol(ev: Evaluation) -> tuple[float, float]:
     return v1, vm
 
 
+def _least_norm(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Least-norm solution of A y = b: A^T (A A^T)^-1 b when A A^T is well conditioned
+    (a fifth of the cost of lstsq's SVD at these sizes), else lstsq."""
+    if A.shape[1] >= A.shape[0]:
+        G = A @ A.T
+        try:
+            w = np.linalg.solve(G, b)
+            y = A.T @ w
+            if np.all(np.isfinite(y)) and np.linalg.norm(A @ y - b) <= 1e-10 * (1.0 + np.linalg.norm(b)):
+                return y
+        except np.linalg.LinAlgError:
+            pass
+    return np.linalg.lstsq(A, b, rcond=None)[0]
+
+
 def _convexify(G: np.ndarray, A: np.ndarray, floor: float) -> np.ndarray:
     """G + A if positive definite (Cholesky test), else its eigenvalues clipped
     from below at floor * max(lambda_max, 1) (keeps the curvature information
@@ -192,7 +207,7 @@ def sqp(evaluate: Callable[[np.ndarray, bool], Evaluation], x0: np.ndarray, lo: 
             xs = x + p0
             free = (xs > lo) & (xs < hi)
             if free.any():
-                p0[free] += np.linalg.lstsq(e.J_eq[:, free], -(c + e.J_eq @ p0), rcond=None)[0]
+                p0[free] += _least_norm(e.J_eq[:, free], -(c + e.J_eq @ p0))
                 p0 = np.clip(p0, lo - x, hi - x)
             rho = c + e.J_eq @ p0
             rho[np.abs(rho) < 1e-14 * (1.0 + np.abs(c))] = 0.0
