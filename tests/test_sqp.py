@@ -89,3 +89,17 @@ def test_exact_hessian_is_newton_on_b_i():
     g = inst.problem.solve(inst.x0, inst.x_ref, options=SQPOptions(hessian=HessianKind.GAUSS_NEWTON))
     assert r.iterations <= 5 < g.iterations
     assert abs(r.cost - g.cost) <= 1e-9 * g.cost
+
+
+def test_least_norm_start_matches_lstsq():
+    """The QP start's least-norm correction equals numpy lstsq (the minimum-norm
+    solution), also for a rank-deficient matrix where the normal equations fail."""
+    from groundstation.mpc.sqp import _least_norm
+
+    rng = np.random.default_rng(5)
+    A = rng.normal(size=(6, 20))
+    b = rng.normal(size=6)
+    np.testing.assert_allclose(_least_norm(A, b), np.linalg.lstsq(A, b, rcond=None)[0], atol=1e-12)
+    A[3] = A[1]                                         # rank 5
+    b[3] = b[1]
+    np.testing.assert_allclose(_least_norm(A, b), np.linalg.lstsq(A, b, rcond=None)[0], atol=1e-10)
