@@ -455,7 +455,7 @@ def rollout_sens(x0: np.ndarray, U: np.ndarray, p: RigidBodyParams, h: float, n_
     X = fw["X"]
     if not sens:
         return X.copy(), None
-    return X.copy(), _sens6(x0, U, p, sched, normalize, pl, fw)
+    return X.copy(), _sens6(x0, U, p, sched, normalize, pl, fw, aux)
 
 
 def _forward6(x0, U, p, sched, normalize, pl):
@@ -479,8 +479,9 @@ def _forward6(x0, U, p, sched, normalize, pl):
     return dict(X=X, Z=Z.reshape(ns, 4, 7), ends=ends, norms=norms, Fs=Fs, sq=sq, qxF=qxF)
 
 
-def _sens6(x0, U, p, sched, normalize, pl, fw):
-    """6DOF sensitivities d x_j / dU from the forward pass ``fw``."""
+def _sens6(x0, U, p, sched, normalize, pl, fw, aux=None):
+    """6DOF sensitivities d x_j / dU from the forward pass ``fw``; with ``aux`` also
+    the stage data of ``weighted_hessian6``."""
     P, m = U.shape
     N = P * m
     n_sub = len(sched)
@@ -539,9 +540,11 @@ def _sens6(x0, U, p, sched, normalize, pl, fw):
         Pi[:, k + 1, :, na:] += PGr[:, k, :, na:]
     Sst = np.zeros((P + 1, na, N))                               # S at the step starts / ends
     Sn = np.zeros((na, N))
+    Spre = np.empty((P, 4, N))                                   # step-end q before renormalising
     for j in range(P):
         Sn = Pi[j, n_sub, :, :na] @ Sn
         Sn[:, j * m:(j + 1) * m] += Pi[j, n_sub, :, na:]
+        Spre[j] = Sn[0:4]
         if normalize:
             qn = ends[j, 0:4]
             Sn[0:4] = (Sn[0:4] - np.outer(qn, qn @ Sn[0:4])) / norms[j]
@@ -552,10 +555,14 @@ def _sens6(x0, U, p, sched, normalize, pl, fw):
     Sa5[np.arange(P), :, :, np.arange(P), :] += Pi[:, :n_sub, :, na:]
     Sa = Sa.reshape(ns, na, N)
     # stage quaternion sensitivities: Zq_{n,i} = M_i[0:4, :na] S_n + M_i[0:4, na:] E_j
-    Zq = M[:, :, 0:4, :na] @ Sa[:, None]                        # (ns, 4, 4, N)
+    rows = na if aux is not None else 4                         # (q, w) rows for the Hessian
+    Zq = M[:, :, 0:rows, :na] @ Sa[:, None]                     # (ns, 4, rows, N)
     jn = np.arange(ns) // n_sub
-    Zr = Zq.reshape(ns, 4, 4, P, m)
-    Zr[np.arange(ns), :, :, jn, :] += M[:, :, 0:4, na:]
+    Zr = Zq.reshape(ns, 4, rows, P, m)
+    Zr[np.arange(ns), :, :, jn, :] += M[:, :, 0:rows, na:]
+    if aux is not None:
+        Za = Zq
+        Zq = np.ascontiguousarray(Za[:, :, 0:4])
 
     # ---- translational stage sensitivities d acc_s / dU = Dq_s Zq_s / m + C^T D sigma_s / m
     # d(C^T F)/dqv = -2 F qv^T + 2 qv F^T + 2 s I - 2 q4 [F x];  d/dq4 = 2 q4 F + 2 qv x F
@@ -591,6 +598,10 @@ def _sens6(x0, U, p, sched, normalize, pl, fw):
     Ct[:, 2, 0] -= a2
     Ct[:, 2, 1] += a1
     dacc = (Dq / p.mass) @ Zq.reshape(4 * ns, 4, N)                     # (4 ns, 3, N)
+    if aux is not None:
+        aux.update(A=A, PGa=PG[:, :, :na], Dq=Dq / p.mass, Za=Za.reshape(4 * ns, na, N), Spre=Spre,
+                   ends=ends, norms=norms, Zs=Zs, Fs=Fm, plan=pl, P=P, m=m, n_sub=n_sub, D=p.D, mass=p.mass, J=J,
+                   normalize=normalize)
     du = (Ct @ p.D) * (pl["sc4"] / p.mass)[:, None, None]             # (4 ns, 3, m)
     dacc.reshape(4 * ns, 3, P, m)[np.arange(4 * ns), :, pl["j4"], :] += du
     dacc = dacc.reshape(4 * ns, 3 * N)
@@ -719,3 +730,119 @@ def weighted_hessian3(aux: dict, Wr: np.ndarray, Wv: np.ndarray) -> np.ndarray:
     Tb = T.reshape(P, ns4 // P, P * m)                         # stages grouped by step
     TB = np.einsum("kln,klm->nkm", Tb, bs.reshape(P, ns4 // P, m)).reshape(P * m, P * m)
     return H + TB + TB.T
+
+
+def weighted_hessian6(aux: dict, lam: np.ndarray) -> np.ndarray:
+    """6DOF: Hessian d^2/dU^2 of phi = sum_j lam_j . x_j (N, N), j = 1..P the step
+    ends, lam (P, 13) fixed weights; ``aux`` from ``rollout_sens(..., aux=)``.
+
+    phi is a composition of linear maps and nonlinear elementary nodes (per RK4 stage
+    s: vdot(q_s, u) = C(q_s)^T D u sigma / m, qdot = 0.5 Omega(w_s) q_s,
+    wdot = J^-1 (L u - w_s x J w_s); per step end the renormalisation q / |q|), so
+        d^2 phi = sum_nodes (d in / dU)^T (out_bar . d^2 node) (d in / dU),
+    out_bar = d phi / d(node output) from one adjoint sweep backwards through the RK4
+    stages (k_bar_i = h/6 b_i a_bar + c_{i+1} h z_bar_{i+1}, z_bar_i = A_i^T k_bar_i +
+    (d acc_i / d q)^T mu_i, a_bar <- a_bar + sum_i z_bar_i), mu_s = d phi / d acc_s =
+    Cr^T lam_r + Cv^T lam_v (r, v are linear in the stage accelerations). The inputs'
+    Jacobians are the stage sensitivities of the forward pass.
+    """
+    pl, A, Dq, Za, Spre = aux["plan"], aux["A"], aux["Dq"], aux["Za"], aux["Spre"]
+    ends, norms, Zs, Fs = aux["ends"], aux["norms"], aux["Zs"], aux["Fs"]
+    P, m, n_sub, mass, J = aux["P"], aux["m"], aux["n_sub"], aux["mass"], aux["J"]
+    N = P * m
+    ns = P * n_sub
+    hs = pl["hs"]
+    mu = pl["Cr"].T @ lam[:, 0:3] + pl["Cv"].T @ lam[:, 3:6]          # (4 ns, 3) d phi / d acc_s
+    dq_mu = np.einsum("sij,si->sj", Dq, mu)                             # (4 ns, 4) (d acc/d q)^T mu
+    d7 = np.zeros((ns, 4, 7))
+    d7[..., 0:4] = dq_mu.reshape(ns, 4, 4)
+    At = np.swapaxes(A, -1, -2)                                         # (ns, 4, 7, 7)
+    h1 = hs[:, None]
+    bw = (1.0, 2.0, 2.0, 1.0)
+    cn = (0.5, 0.5, 1.0)                  # z_{i+1} = a + c_i h k_i
+
+    def stages(abar_next):
+        """k_bar (ns, 4, 7) and sum_i z_bar_i (ns, 7) of every sub-step, for given
+        adjoints a_bar_{n+1} (ns, 7), batched over sub-steps."""
+        kb = np.empty((ns, 4, 7))
+        zsum = np.zeros((ns, 7))
+        zb = None
+        for i in (3, 2, 1, 0):
+            k_i = (h1 / 6.0 * bw[i]) * abar_next
+            if zb is not None:
+                k_i = k_i + (cn[i] * h1) * zb
+            kb[:, i] = k_i
+            zb = (At[:, i] @ k_i[..., None])[..., 0] + d7[:, i]
+            zsum += zb
+        return kb, zsum
+
+    # a_bar_n = PGa_n^T a_bar_{n+1} + b_n (b: the mu-driven part, a_bar = 0 in ``stages``);
+    # then the step ends add lam and the renormalisation's adjoint
+    _, bn = stages(np.zeros((ns, 7)))
+    PGt = np.swapaxes(aux["PGa"], -1, -2)
+    abar_next = np.empty((ns, 7))
+    abar = np.zeros(7)
+    alpha_post = np.zeros((P, 4))
+    for n in range(ns - 1, -1, -1):
+        if (n + 1) % n_sub == 0:
+            j = n // n_sub
+            abar = abar + lam[j, 6:13]
+            if aux["normalize"]:
+                qh = ends[j, 0:4]
+                alpha_post[j] = abar[0:4]
+                abar[0:4] = (abar[0:4] - qh * (qh @ abar[0:4])) / norms[j]
+        abar_next[n] = abar
+        abar = PGt[n] @ abar + bn[n]
+    kbar, _ = stages(abar_next)
+    kb = kbar.reshape(4 * ns, 7)
+    # --- node second derivatives in z = (q, w), per stage
+    qv, q4 = Zs[:, 0:3], Zs[:, 3]
+    F = Fs                                                              # (4 ns, 3) body force
+    muF = np.sum(mu * F, -1)
+    Fxmu = _cross(F, mu)
+    Hzz = np.zeros((4 * ns, 7, 7))
+    Hzz[:, 0:3, 0:3] = (2 * (F[:, :, None] * mu[:, None, :] + mu[:, :, None] * F[:, None, :])
+                        - 2 * muF[:, None, None] * np.eye(3)) / mass
+    Hzz[:, 0:3, 3] = Hzz[:, 3, 0:3] = 2 * Fxmu / mass
+    Hzz[:, 3, 3] = 2 * muF / mass
+    # qdot node, adjoint kappa: d^2 / dq dw_c = 0.5 Omega_c^T kappa
+    k0, k1, k2, k3 = kb[:, 0], kb[:, 1], kb[:, 2], kb[:, 3]
+    Hqw = 0.5 * np.stack([np.stack([-k3, -k2, k1, k0], -1), np.stack([k2, -k3, -k0, k1], -1),
+                          np.stack([-k1, k0, -k3, k2], -1)], -1)        # (4 ns, 4, 3)
+    Hzz[:, 0:4, 4:7] = Hqw
+    Hzz[:, 4:7, 0:4] = np.swapaxes(Hqw, -1, -2)
+    # wdot node, adjoint rho: wdot = J^-1 L u - (c_x w2 w3, c_y w3 w1, c_z w1 w2)
+    cx, cy, cz = (J[2] - J[1]) / J[0], (J[0] - J[2]) / J[1], (J[1] - J[0]) / J[2]
+    r1, r2, r3 = kb[:, 4], kb[:, 5], kb[:, 6]
+    Hzz[:, 4, 5] = Hzz[:, 5, 4] = -cz * r3
+    Hzz[:, 4, 6] = Hzz[:, 6, 4] = -cy * r2
+    Hzz[:, 5, 6] = Hzz[:, 6, 5] = -cx * r1
+    Zf = Za.reshape(4 * ns * 7, N)
+    H = Zf.T @ (Hzz @ Za).reshape(4 * ns * 7, N)
+    # --- q-u cross term of the vdot node: d^2 (mu . C^T F) / dq dF, times D sigma
+    HqF = np.empty((4 * ns, 4, 3))
+    qmu = np.sum(qv * mu, -1)
+    HqF[:, 0:3, :] = 2 * (mu[:, :, None] * qv[:, None, :] - qv[:, :, None] * mu[:, None, :]
+                          + qmu[:, None, None] * np.eye(3))
+    t4 = 2 * q4
+    HqF[:, 0, 1] += t4 * mu[:, 2]                                       # - 2 q4 [mu x]
+    HqF[:, 0, 2] -= t4 * mu[:, 1]
+    HqF[:, 1, 0] -= t4 * mu[:, 2]
+    HqF[:, 1, 2] += t4 * mu[:, 0]
+    HqF[:, 2, 0] += t4 * mu[:, 1]
+    HqF[:, 2, 1] -= t4 * mu[:, 0]
+    HqF[:, 3, :] = 2 * q4[:, None] * mu + 2 * _cross(mu, qv)
+    Hqu = (HqF / mass) @ aux["D"] * pl["sc4"][:, None, None]            # (4 ns, 4, m)
+    # block j: sum over the stages s of step j of Zq_s^T Hqu_s  (one batched product)
+    Zqb = np.swapaxes(Za[:, 0:4].reshape(P, 4 * n_sub * 4, N), 1, 2)     # (P, N, 16 n_sub)
+    Hc = Zqb @ Hqu.reshape(P, 4 * n_sub * 4, m)                          # (P, N, m)
+    Hc = np.swapaxes(Hc, 0, 1).reshape(N, N)
+    H += Hc + Hc.T
+    # --- renormalisation nodes: d^2 (alpha . q / |q|) / dq^2 at q = |q| qh
+    if aux["normalize"]:
+        qh, al = ends[:, 0:4], alpha_post
+        aq = np.sum(al * qh, -1)[:, None, None]
+        Hn = (-(al[:, :, None] * qh[:, None, :] + qh[:, :, None] * al[:, None, :]) - aq * np.eye(4)
+              + 3 * aq * qh[:, :, None] * qh[:, None, :]) / (norms ** 2)[:, None, None]
+        H += Spre.reshape(P * 4, N).T @ (Hn @ Spre).reshape(P * 4, N)
+    return H

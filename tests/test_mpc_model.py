@@ -304,3 +304,29 @@ def test_3dof_exact_second_order_term_matches_fd(att, windowed):
     Hf = np.array([(grad(z + eps * e) - grad(z - eps * e)) / (2 * eps) for e in np.eye(30)]).T
     assert np.max(np.abs(H - H.T)) <= 1e-12 * np.max(np.abs(H))
     assert np.max(np.abs(H - Hf)) <= 1e-6 * np.max(np.abs(Hf))
+
+
+@pytest.mark.parametrize("windowed", [False, True], ids=["averaged", "windowed"])
+def test_6dof_exact_second_order_term_matches_fd(windowed):
+    """6DOF Model.evaluate(hess=True) (adjoint sweep through the RK4 stages and the
+    renormalisation, sim_plant.dynamics.weighted_hessian6): against central differences
+    of the analytic error Jacobian (checked against differences of e above)."""
+    from groundstation.mpc.problem import Actuation
+
+    v = load_vehicle("6dof")
+    pr = MPCProblem.thesis(v, v.mask([9]), actuation=Actuation.WINDOWED if windowed else Actuation.AVERAGED)
+    x0 = np.array([0.0, 0.1, -0.1, 0.01, 0.0, 0.02, 0.1, -0.2, 0.3, 0.0, 0.02, -0.01, 0.03])
+    x0[6:10] /= np.linalg.norm(x0[6:10])
+    mdl = pr.model(x0, np.array([.3, .3, .3, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0]))
+    rng = np.random.default_rng(6)
+    z = rng.uniform(-1, 1, 30)
+    W = rng.normal(size=(5, 12))
+    H = mdl.evaluate(z, True, hess=True)[5][1](W)
+
+    def grad(z):
+        Jr = mdl.evaluate(z, True)[1]
+        return np.einsum("jk,jkn->n", W, Jr[:60].reshape(5, 12, 30) / mdl.sqrtQ[:, None])
+    eps = 1e-6
+    Hf = np.array([(grad(z + eps * e) - grad(z - eps * e)) / (2 * eps) for e in np.eye(30)]).T
+    assert np.max(np.abs(H - H.T)) <= 1e-12 * np.max(np.abs(H))
+    assert np.max(np.abs(H - Hf)) <= 1e-6 * np.max(np.abs(Hf))

@@ -71,7 +71,8 @@ def test_deadline_returns_in_bounds_best_guess():
 
 
 # Best-known optima, shared/reference/mpc-benchmark.md "Best known optima" (CasADi + IPOPT).
-@pytest.mark.parametrize("name,best", [("B_i", 69.3769), ("B_ii_guess", 411.452), ("A_i", 30.6496)])
+@pytest.mark.parametrize("name,best", [("B_i", 69.3769), ("B_ii_guess", 411.452), ("A_i", 30.6496),
+                                       ("A_ii", 45.0893), ("A_iii", 10.4634)])
 def test_exact_hessian_reaches_the_benchmark_optimum(name, best):
     inst = next(i for i in instances() if i.name == name)
     r = inst.problem.solve(inst.x0, inst.x_ref, warm_start=inst.U0, options=SQPOptions(hessian=HessianKind.EXACT))
@@ -103,3 +104,15 @@ def test_least_norm_start_matches_lstsq():
     A[3] = A[1]                                         # rank 5
     b[3] = b[1]
     np.testing.assert_allclose(_least_norm(A, b), np.linalg.lstsq(A, b, rcond=None)[0], atol=1e-10)
+
+
+def test_exact_hessian_converges_faster_than_gauss_newton_on_a_iii():
+    """A_iii: Gauss-Newton ignores the constraint curvature (multipliers ~13 at the
+    optimum) and converges linearly (31 iterations); the exact Lagrangian Hessian
+    (6DOF adjoint sweep) reaches the same optimum in far fewer."""
+    inst = next(i for i in instances() if i.name == "A_iii")
+    r = inst.problem.solve(inst.x0, inst.x_ref, options=SQPOptions(hessian=HessianKind.EXACT))
+    g = inst.problem.solve(inst.x0, inst.x_ref, options=SQPOptions(hessian=HessianKind.GAUSS_NEWTON))
+    assert r.status is SQPStatus.CONVERGED and g.status is SQPStatus.CONVERGED
+    assert abs(r.cost - g.cost) <= 1e-8 * g.cost
+    assert 2 * r.iterations <= g.iterations

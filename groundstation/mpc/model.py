@@ -15,10 +15,11 @@ major), so the box is [-1, 1] (or [-1, 0] / [0, 1] for a failed side).
     dr/dz   = [Q^1/2 E_j S_j u_max; R^1/2 u_max]  (E_j = d e / d x at x_j, S_j = d x_j / d U)
     c(z)    = T e_p (terminal selection T: all / velocity-only / none)
 
-3DOF second-order term (``Model.evaluate(..., hess=True)``): theta is linear in U,
-so d^2 e_j / dz^2 is exact and cheap (sim_plant.dynamics.weighted_hessian3 for r, v;
+Second-order term (``Model.evaluate(..., hess=True)``), exact: 3DOF: theta is linear
+in U, so d^2 e_j / dz^2 is cheap (sim_plant.dynamics.weighted_hessian3 for r, v;
 a''(d_j) g_j g_j^T for the attitude error, g_j = d theta_j / dz, d = theta_ref - theta_j,
-a'' = -sin d (sine) or -sin(d/2) / 2 (half angle); 0 for w).
+a'' = -sin d (sine) or -sin(d/2) / 2 (half angle); 0 for w). 6DOF: e is linear in x,
+so sum_j W_j . d^2 e_j = d^2 sum_j (E^T W_j) . x_j (weighted_hessian6, one adjoint sweep).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from enum import Enum
 
 import numpy as np
 
-from sim_plant.dynamics import q_error_vec, rollout_sens, weighted_hessian3
+from sim_plant.dynamics import q_error_vec, rollout_sens, weighted_hessian3, weighted_hessian6
 
 
 class AttitudeError(Enum):
@@ -126,13 +127,13 @@ class Model:
 
     @property
     def has_hessian(self) -> bool:
-        """Whether ``evaluate(..., hess=True)`` can return the exact second-order term (3DOF)."""
-        return self.x0.shape[0] == 6
+        """Whether ``evaluate(..., hess=True)`` can return the exact second-order term."""
+        return True
 
     def evaluate(self, z: np.ndarray, derivatives: bool, hess: bool = False):
         """(r, Jr, c, Jc, X): residuals, their Jacobian, terminal constraint, states.
 
-        With ``hess`` (3DOF, with derivatives) a sixth element: ``(e, second)``, the
+        With ``hess`` (and derivatives) a sixth element: ``(e, second)``, the
         errors e (P, ne) and a function ``second(W)`` returning sum_j W_j . d^2 e_j / dz^2
         (N, N) for weights W (P, ne)."""
         aux = {} if hess and derivatives and self.has_hessian else None
@@ -158,6 +159,14 @@ class Model:
         if aux is None:
             return r, Jr, c, Jc, X
         um2 = self.umax * self.umax
+        if X.shape[1] == 13:
+            E6 = self._E6
+
+            def second6(W: np.ndarray) -> np.ndarray:
+                # e_j = E6 x_j + const (linear): sum_j W_j . d^2 e_j = d^2 sum_j (E6^T W_j) . x_j
+                return um2 * weighted_hessian6(aux, W @ E6)
+
+            return r, Jr, c, Jc, X, (e, second6)
         g = S[1:, 4]                                       # (P, N) d theta_j / dU
         d = self.x_ref[4] - X[1:, 4]
         a2 = -np.sin(d) if self.att is AttitudeError.SINE else -0.5 * np.sin(0.5 * d)

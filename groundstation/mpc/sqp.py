@@ -138,6 +138,38 @@ def _least_norm(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.linalg.lstsq(A, b, rcond=None)[0]
 
 
+def _convexify_aug(Hs: np.ndarray, C: np.ndarray | None,
+                   fixed: np.ndarray | None = None) -> tuple[np.ndarray | None, float]:
+    """(H, rho): Hs if positive definite; else Hs + rho C^T C for the smallest rho of a
+    short geometric sequence that makes it so, or (None, 0) if none does. Adding rho C^T C
+    (with the gradient shift rho C^T c, see qp_step) leaves the equality-constrained QP
+    unchanged: positive definiteness is needed on the null space of C only, which an
+    indefinite exact Lagrangian Hessian often has. ``fixed``: variables at a bound; a
+    large diagonal there leaves the QP step unchanged while they stay fixed and only
+    damps releasing them, so definiteness is decided on the free variables."""
+    try:
+        np.linalg.cholesky(Hs)
+        return Hs, 0.0
+    except np.linalg.LinAlgError:
+        pass
+    if C is None or not C.size:
+        return None, 0.0
+    CtC = C.T @ C
+    dmax = float(np.max(np.abs(np.diag(Hs))))
+    rho = dmax / max(float(np.max(np.diag(CtC))), 1e-300)
+    if fixed is not None and fixed.any():
+        Hs = Hs.copy()
+        Hs[fixed, fixed] += 10.0 * dmax
+    for _ in range(3):
+        Ha = Hs + rho * CtC
+        try:
+            np.linalg.cholesky(Ha)
+            return Ha, rho
+        except np.linalg.LinAlgError:
+            rho *= 10.0
+    return None, 0.0
+
+
 def _convexify(G: np.ndarray, A: np.ndarray, floor: float) -> np.ndarray:
     """G + A if positive definite (Cholesky test), else its eigenvalues clipped
     from below at floor * max(lambda_max, 1) (keeps the curvature information
@@ -187,14 +219,17 @@ def sqp(evaluate: Callable[[np.ndarray, bool], Evaluation], x0: np.ndarray, lo: 
     def merit(e: Evaluation) -> float:
         return e.f + nu * _viol(e)[0]
 
-    def qp_step(e: Evaluation, H: np.ndarray, ceq_rhs: np.ndarray | None, p_start: np.ndarray | None = None):
+    def qp_step(e: Evaluation, H: np.ndarray, ceq_rhs: np.ndarray | None, p_start: np.ndarray | None = None,
+                rho: float = 0.0):
+        # H may contain rho C^T C (_convexify_aug); the matching gradient shift rho C^T c
+        # makes the added term rho/2 |C p + c|^2 = rho/2 |s+ - s-|^2, zero without slacks
         # variables [p (n), s+ (ne), s- (ne)]
         m = n + 2 * ne
         Hq = np.zeros((m, m))
         Hq[:n, :n] = H
         Hq[n:, n:] = eps_s * np.eye(2 * ne)
-        gq = np.concatenate([e.grad, np.full(2 * ne, nu)])
         c = e.c_eq if ceq_rhs is None else ceq_rhs
+        gq = np.concatenate([e.grad + rho * (e.J_eq.T @ c) if rho else e.grad, np.full(2 * ne, nu)])
         Aeq = np.hstack([e.J_eq, -np.eye(ne), np.eye(ne)]) if ne else None
         lo_q = np.concatenate([lo - x, np.zeros(2 * ne)])
         hi_q = np.concatenate([hi - x, np.full(2 * ne, np.inf)])
@@ -224,22 +259,30 @@ def sqp(evaluate: Callable[[np.ndarray, bool], Evaluation], x0: np.ndarray, lo: 
             status = SQPStatus.DEADLINE
             break
         k += 1
+        rho = 0.0
         if options.hessian is HessianKind.BFGS:
             H = B
         else:
             H = 2.0 * ev.Jr.T @ ev.Jr
             dmax = 1.0 + np.max(np.abs(np.diag(H)))
-            if options.hessian is HessianKind.EXACT and ev.hess2 is not None and consistent:
-                # exact term only once the linearised constraints are consistent: in the
-                # elastic (infeasible) phase the multipliers are the penalty nu, not
-                # estimates, and the indefinite term only adds QP work (B_ii)
-                H = _convexify(H, ev.hess2(lam_eq, lam_in), options.eig_floor)
+            if options.hessian is HessianKind.EXACT and ev.hess2 is not None and consistent and full_prev:
+                # exact term only in the local phase: the linearised constraints consistent
+                # (in the elastic phase the multipliers are the penalty nu, not estimates,
+                # and the indefinite term only adds QP work, B_ii) and the last step full.
+                # If no moderate rho C^T C makes it convex (_convexify_aug), this iteration
+                # stays Gauss-Newton (eigenvalue clipping would cost Newton's convergence).
+                Ha, rho = _convexify_aug(H + ev.hess2(lam_eq, lam_in), ev.J_eq if ne else None,
+                                         (x <= lo) | (x >= hi))
+                if Ha is not None:
+                    H = Ha
+                else:
+                    rho = 0.0
             elif options.hessian in (HessianKind.STRUCTURED, HessianKind.EXACT) and full_prev:
                 # H = 2 Jr^T Jr + A, A ~ 2 sum r_i nabla^2 r_i + sum lam_j nabla^2 c_j
                 # (secant model, may be indefinite), convexified by eigenvalue clipping.
                 H = _convexify(H, A2, options.eig_floor)
             H[np.diag_indices(n)] += options.mu * dmax
-        q = qp_step(ev, H, None)
+        q = qp_step(ev, H, None, rho=rho)
         qp_its += q.iterations
         p = q.x[:n]
         s = q.x[n:n + ne] + q.x[n + ne:] if ne else np.zeros(0)
@@ -298,7 +341,7 @@ def sqp(evaluate: Callable[[np.ndarray, bool], Evaluation], x0: np.ndarray, lo: 
                 break
             if bt == 0 and ne and et.c_eq is not None and np.isfinite(et.f):
                 # second-order correction: re-solve with c <- c(x + p) - C p
-                qs = qp_step(ev, H, et.c_eq - ev.J_eq @ p, p_start=p)
+                qs = qp_step(ev, H, et.c_eq - ev.J_eq @ p, p_start=p, rho=rho)
                 qp_its += qs.iterations
                 xs = np.clip(x + qs.x[:n], lo, hi)
                 es = evaluate(xs, False)
