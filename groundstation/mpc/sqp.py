@@ -9,7 +9,13 @@ so a truly infeasible linearisation still yields a best-effort step):
     s.t.  c + C p = s+ - s-,   d + G p <= 0,   lo - x <= p <= hi - x,   s >= 0
 H_k: Gauss-Newton 2 J_r^T J_r (+ mu I) when f = |r(x)|^2, or the damped BFGS
 update of the Lagrangian Hessian (Powell: theta = 1 if s'y >= 0.2 s'Bs, else
-0.8 s'Bs / (s'Bs - s'y), y <- theta y + (1 - theta) B s).
+0.8 s'Bs / (s'Bs - s'y), y <- theta y + (1 - theta) B s), or (EXACT, the default)
+the exact Lagrangian Hessian 2 J_r^T J_r + Evaluation.hess2(lam) in the local phase
+(linearisation consistent, last step full), made positive definite on the null space
+of C by + rho C^T C (gradient shifted by rho C^T c, so the QP is unchanged; a large
+diagonal on variables at a bound), and Gauss-Newton elsewhere or when no moderate
+rho suffices. Evaluations are derived lazily: trial points without derivatives, the
+accepted one with them.
 
 Merit (exact l1 penalty):  phi(x) = f(x) + nu (|c(x)|_1 + |max(d(x), 0)|_1),
 Armijo backtracking phi(x + a p) <= phi(x) + 1e-4 a D with the model
