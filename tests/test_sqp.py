@@ -116,3 +116,16 @@ def test_exact_hessian_converges_faster_than_gauss_newton_on_a_iii():
     assert r.status is SQPStatus.CONVERGED and g.status is SQPStatus.CONVERGED
     assert abs(r.cost - g.cost) <= 1e-8 * g.cost
     assert 2 * r.iterations <= g.iterations
+
+
+def test_newton_on_a_qp_stops_after_one_step():
+    """min 1/2 |x|^2 + g^T x s.t. A x = b with the exact (Gauss-Newton = true) Hessian:
+    the first QP step is the analytic KKT solution, and the first-order check at the new
+    point (with the QP's multipliers) stops there without a confirming second QP."""
+    H, g = np.eye(3), np.array([1.0, -2.0, 0.5])
+    A, b = np.array([[1.0, 1.0, 1.0]]), np.array([1.0])
+    r = sqp(_quad_eval(H, g, A, b), np.zeros(3), np.full(3, -10.0), np.full(3, 10.0),
+            SQPOptions(hessian=HessianKind.GAUSS_NEWTON))
+    lam = (A @ -g - b) / 3.0
+    np.testing.assert_allclose(r.x, -g - A[0] * lam, atol=1e-12)
+    assert r.status is SQPStatus.CONVERGED and r.iterations == 1

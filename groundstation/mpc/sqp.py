@@ -222,6 +222,21 @@ def sqp(evaluate: Callable[[np.ndarray, bool], Evaluation], x0: np.ndarray, lo: 
     def over() -> bool:
         return options.deadline is not None and time.perf_counter() > options.deadline
 
+    def kkt_converged(e: Evaluation) -> bool:
+        """Stationarity of the Lagrangian projected on the box (a variable at a bound may
+        keep the gradient component pushing into it), feasibility, complementarity."""
+        if _viol(e)[1] > options.ctol:
+            return False
+        gl = e.grad.copy()
+        if ne:
+            gl += e.J_eq.T @ lam_eq
+        if ni:
+            gl += e.J_in.T @ lam_in
+            if np.max(np.abs(lam_in * e.c_in), initial=0.0) > options.tol or np.min(lam_in, initial=0.0) < 0:
+                return False
+        gl = np.where(x <= lo, np.minimum(gl, 0.0), np.where(x >= hi, np.maximum(gl, 0.0), gl))
+        return float(np.max(np.abs(gl), initial=0.0)) <= options.tol * (1.0 + float(np.max(np.abs(e.grad))))
+
     def merit(e: Evaluation) -> float:
         return e.f + nu * _viol(e)[0]
 
@@ -265,6 +280,12 @@ def sqp(evaluate: Callable[[np.ndarray, bool], Evaluation], x0: np.ndarray, lo: 
             status = SQPStatus.DEADLINE
             break
         k += 1
+        if k > 1 and consistent and kkt_converged(ev):
+            # first-order optimality at x with the last QP's multipliers (O(|p|^2) after a
+            # full Newton step): the confirming QP (and the Hessian for it) is not needed
+            status = SQPStatus.CONVERGED
+            k -= 1
+            break
         rho = 0.0
         if options.hessian is HessianKind.BFGS:
             H = B
