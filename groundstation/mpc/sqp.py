@@ -259,10 +259,14 @@ def sqp(evaluate: Callable[[np.ndarray, bool], Evaluation], x0: np.ndarray, lo: 
             # start at the least-norm correction of the linearised constraint on the
             # variables off their bounds, so that few slacks start positive (the
             # second-order correction starts from the step it corrects: its bounds
-            # are already the right working set)
+            # are already the right working set). Before the first consistent QP (at
+            # the start and while the slacks are active, the linearisation inconsistent
+            # in the box) start at p = 0 instead: the least-norm point then only moves
+            # many variables onto bounds that the QP releases again one by one
+            # (B_ii: 512 -> ~310 active-set iterations, A_iii 189 -> ~80)
             xs = x + p0
             free = (xs > lo) & (xs < hi)
-            if free.any():
+            if free.any() and consistent:
                 p0[free] += _least_norm(e.J_eq[:, free], -(c + e.J_eq @ p0))
                 p0 = np.clip(p0, lo - x, hi - x)
             rho = c + e.J_eq @ p0
