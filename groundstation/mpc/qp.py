@@ -89,7 +89,9 @@ try:                                   # numpy's LU gufunc without the np.linalg
     def _lu_solve(K, rhs):
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             return _ul.solve1(K, rhs, signature="dd->d")  # NaN (no exception) if singular
-except (ImportError, AttributeError):  # pragma: no cover - other numpy builds
+
+    _lu_solve(np.eye(2), np.ones(2))   # a private API: check it once here, not in the QP loop
+except (ImportError, AttributeError, TypeError, ValueError):  # pragma: no cover - other numpy builds
     def _lu_solve(K, rhs):
         return np.linalg.solve(K, rhs)
 
