@@ -1,0 +1,670 @@
+"""Analytic Jacobians of ``f`` and the MPC's horizon rollout with forward
+sensitivities and second-order terms (issue 5, groundstation/mpc/model.py).
+
+The equations are those of ``sim_plant.dynamics`` (f, RK4), differentiated, not
+restated: tests/test_mpc_model.py proves ``f_fused == f`` and ``rollout_sens ==
+rk4(f)`` to 1e-12, and every derivative here against finite differences.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sim_plant.dynamics import RigidBodyParams, dcm, skew
+
+
+def f_jacobians(t: float, x: np.ndarray, u: np.ndarray, p: RigidBodyParams):
+    """Continuous-time Jacobians of ``f``: (A = df/dx (nx, nx), Bu = df/du (nx, m)).
+
+    6DOF, with F = D u (body force) and C^T F = (q4^2 - qv.qv) F + 2 (qv.F) qv + 2 q4 qv x F:
+        d vdot / d qv = (1/m) [ -2 F qv^T + 2 qv F^T + 2 (qv.F) I - 2 q4 [F x] ]
+        d vdot / d q4 = (1/m) [ 2 q4 F + 2 qv x F ]
+        d qdot / d q  = 0.5 Omega(w),   d qdot / d w = 0.5 Xi(q)
+        d wdot / d w  = -J^-1 ( [w x] J - [(J w) x] )
+    3DOF: d acc / d theta = R'(theta) F / m.
+    """
+    _, A, B = f_fused(x, u, p)
+    return A, B
+
+
+def f_fused(x: np.ndarray, u: np.ndarray, p: RigidBodyParams):
+    """(f(0, x, u, p), df/dx, df/du) in one pass (same arithmetic as ``f``)."""
+    m = p.mass
+    nu = p.D.shape[1]
+    if x.shape[0] == 13:
+        q1, q2, q3, q4 = x[6:10]
+        w1, w2, w3 = x[10:13]
+        qv = x[6:9]
+        F = p.D @ u
+        s = qv @ F
+        C = dcm(x[6:10])
+        Ct = C.T
+        J = p.inertia
+        Jw = J * x[10:13]
+        xd = np.empty(13)
+        xd[0:3] = x[3:6]
+        xd[3:6] = (Ct @ F + p.f_ext) / m
+        Om = np.array([[0.0, w3, -w2, w1], [-w3, 0.0, w1, w2], [w2, -w1, 0.0, w3], [-w1, -w2, -w3, 0.0]])
+        xd[6:10] = 0.5 * (Om @ x[6:10])
+        xd[10:13] = (p.L @ u - np.cross(x[10:13], Jw)) / J
+        A = np.zeros((13, 13))
+        A[0, 3] = A[1, 4] = A[2, 5] = 1.0
+        qxF = np.cross(qv, F)
+        dv = 2.0 * (np.outer(qv, F) - np.outer(F, qv) - q4 * skew(F))
+        dv[0, 0] += 2.0 * s
+        dv[1, 1] += 2.0 * s
+        dv[2, 2] += 2.0 * s
+        A[3:6, 6:9] = dv / m
+        A[3:6, 9] = (2.0 * q4 * F + 2.0 * qxF) / m
+        A[6:10, 6:10] = 0.5 * Om
+        A[6:10, 10:13] = 0.5 * np.array([[q4, -q3, q2], [q3, q4, -q1], [-q2, q1, q4], [-q1, -q2, -q3]])
+        A[10:13, 10:13] = -(skew(x[10:13]) * J - skew(Jw)) / J[:, None]
+        B = np.zeros((13, nu))
+        B[3:6] = Ct @ p.D / m
+        B[10:13] = p.L / J[:, None]
+        return xd, A, B
+    th = x[4]
+    c, s_ = np.cos(th), np.sin(th)
+    F = p.D @ u
+    xd = np.array([x[2], x[3], (c * F[0] - s_ * F[1] + p.f_ext[0]) / m,
+                   (s_ * F[0] + c * F[1] + p.f_ext[1]) / m, x[5], (p.L @ u)[0] / p.inertia[0]])
+    A = np.zeros((6, 6))
+    A[0, 2] = A[1, 3] = A[4, 5] = 1.0
+    A[2, 4] = (-s_ * F[0] - c * F[1]) / m
+    A[3, 4] = (c * F[0] - s_ * F[1]) / m
+    B = np.zeros((6, nu))
+    B[2] = (c * p.D[0] - s_ * p.D[1]) / m
+    B[3] = (s_ * p.D[0] + c * p.D[1]) / m
+    B[5] = p.L[0] / p.inertia[0]
+    return xd, A, B
+
+
+# ----------------------------------------------------------------------------
+# Horizon rollout with forward sensitivities, split by structure (same RK4).
+#
+# The attitude subsystem a = (q, w) (6DOF) or (theta, w) (3DOF) does not depend
+# on r, v, and the translational part is linear given the attitude:
+#     vdot = acc(att, u) = R(att) D u / m + f_ext / m,   rdot = v.
+# For one RK4 sub-step of length h with stage accelerations a_1..a_4 (taken
+# at the attitude stage points z_i of the attitude RK4), the full-system RK4
+# reduces exactly to
+#     v+ = v + h/6 (a_1 + 2 a_2 + 2 a_3 + a_4),   r+ = r + h v + h^2/6 (a_1 + a_2 + a_3).
+# So only the attitude RK4 is sequential (scalar Python floats, cheap); the
+# translational states and all sensitivities are then evaluated in batches.
+#
+# Sensitivities: for sub-step n with stage Jacobians A_i = dg/da(z_i) and
+# B_i = dg/du, the local map [Phi | Gam] = d a_{n+1} / d [a_n, u] is
+#     M_1 = [I | 0],  K_i = A_i M_i + [0 | B_i],  M_{i+1} = M_1 + c_{i+1} h K_i,
+#     [Phi | Gam] = M_1 + h/6 (K_1 + 2 K_2 + 2 K_3 + K_4)       (c = 1/2, 1/2, 1),
+# computed for all sub-steps at once; then S_{n+1} = Phi_n S_n + Gam_n E_j(n)
+# (20 small products), and the stage sensitivities are M_i [S_n ; E_j].
+# ----------------------------------------------------------------------------
+def _cross(a, b):
+    """Cross product over the last axis (broadcasting), without np.cross overhead."""
+    a1, a2, a3 = a[..., 0], a[..., 1], a[..., 2]
+    b1, b2, b3 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a2 * b3 - a3 * b2, a3 * b1 - a1 * b3, a1 * b2 - a2 * b1], -1)
+
+
+def _att_sweep6(q, w, tau, Jx, Jy, Jz, sched, normalize):
+    """RK4 of the attitude (q, w) with torques tau (P, 3); ``sched`` is the
+    per-sub-step (h [s], input scale) list of one MPC step. Returns stage states
+    (P*len(sched)*4, 7), step-end states (P, 7) and quaternion norms (P,).
+
+    Euler's equations do not involve q, so the rates are integrated first (scalar
+    RK4, 3 states). Given the stage rates, qdot = 0.5 Omega(w) q is linear in q:
+    the RK4 stage points are q_{n,i} = M_i q_n with M_1 = I, M_{i+1} = I + c_i h A_i M_i
+    (c = 1/2, 1/2, 1, A_i = 0.5 Omega(w_{n,i})) and q_{n+1} = Phi_n q_n,
+    Phi_n = I + h/6 (A_1 + 2 A_2 M_2 + 2 A_3 M_3 + A_4 M_4) (exactly the RK4 of the
+    full system), computed for all sub-steps at once; only q_{n+1} = Phi_n q_n is chained.
+    """
+    w1, w2, w3 = (float(v) for v in w)
+    cx, cy, cz = (Jz - Jy) / Jx, (Jx - Jz) / Jy, (Jy - Jx) / Jz
+    ws, wends = [], []
+    app = ws.append
+    for t1, t2, t3 in tau.tolist():
+        b1, b2, b3 = t1 / Jx, t2 / Jy, t3 / Jz
+        for h, sc in sched:
+            hh = 0.5 * h
+            a1, a2, a3 = b1 * sc, b2 * sc, b3 * sc
+            app((w1, w2, w3))
+            k15, k16, k17 = a1 - cx * w2 * w3, a2 - cy * w3 * w1, a3 - cz * w1 * w2
+            r1, r2, r3 = w1 + hh * k15, w2 + hh * k16, w3 + hh * k17
+            app((r1, r2, r3))
+            k25, k26, k27 = a1 - cx * r2 * r3, a2 - cy * r3 * r1, a3 - cz * r1 * r2
+            r1, r2, r3 = w1 + hh * k25, w2 + hh * k26, w3 + hh * k27
+            app((r1, r2, r3))
+            k35, k36, k37 = a1 - cx * r2 * r3, a2 - cy * r3 * r1, a3 - cz * r1 * r2
+            r1, r2, r3 = w1 + h * k35, w2 + h * k36, w3 + h * k37
+            app((r1, r2, r3))
+            k45, k46, k47 = a1 - cx * r2 * r3, a2 - cy * r3 * r1, a3 - cz * r1 * r2
+            h6 = h / 6.0
+            w1 += h6 * (k15 + 2 * k25 + 2 * k35 + k45)
+            w2 += h6 * (k16 + 2 * k26 + 2 * k36 + k46)
+            w3 += h6 * (k17 + 2 * k27 + 2 * k37 + k47)
+        wends.append((w1, w2, w3))
+    P, n_sub = tau.shape[0], len(sched)
+    ns = P * n_sub
+    W = np.array(ws).reshape(ns, 4, 3)
+    hw = 0.5 * W
+    A = np.zeros((ns, 4, 4, 4))
+    A[..., 0, 1], A[..., 0, 2], A[..., 0, 3] = hw[..., 2], -hw[..., 1], hw[..., 0]
+    A[..., 1, 0], A[..., 1, 2], A[..., 1, 3] = -hw[..., 2], hw[..., 0], hw[..., 1]
+    A[..., 2, 0], A[..., 2, 1], A[..., 2, 3] = hw[..., 1], -hw[..., 0], hw[..., 2]
+    A[..., 3, 0], A[..., 3, 1], A[..., 3, 2] = -hw[..., 0], -hw[..., 1], -hw[..., 2]
+    h3 = np.tile([a for a, _ in sched], P)[:, None, None]
+    M = np.empty((ns, 4, 4, 4))
+    M[:, 0] = np.eye(4)
+    K1 = A[:, 0]
+    M[:, 1] = np.eye(4) + 0.5 * h3 * K1
+    K2 = A[:, 1] @ M[:, 1]
+    M[:, 2] = np.eye(4) + 0.5 * h3 * K2
+    K3 = A[:, 2] @ M[:, 2]
+    M[:, 3] = np.eye(4) + h3 * K3
+    K4 = A[:, 3] @ M[:, 3]
+    Phi = np.eye(4) + h3 / 6.0 * (K1 + 2 * K2 + 2 * K3 + K4)
+    # partial products within each step: Pk[j, k] = Phi_{j,k-1} ... Phi_{j,0}
+    Phr = Phi.reshape(P, n_sub, 4, 4)
+    Pk = np.empty((P, n_sub + 1, 4, 4))
+    Pk[:, 0] = np.eye(4)
+    for k in range(n_sub):
+        Pk[:, k + 1] = Phr[:, k] @ Pk[:, k]
+    ends = np.empty((P, 7))
+    norms = np.ones(P)
+    qs = np.empty((P, 4))                                  # q at the step starts
+    qn = np.array(q, dtype=float)
+    for j in range(P):
+        qs[j] = qn
+        qn = Pk[j, n_sub] @ qn
+        if normalize:
+            norms[j] = nq = float(np.sqrt(qn @ qn))
+            qn = qn / nq
+        ends[j, 0:4] = qn
+    Q = (Pk[:, :n_sub] @ qs[:, None, :, None]).reshape(ns, 4)   # q at the sub-step starts
+    ends[:, 4:7] = wends
+    Z = np.empty((ns, 4, 7))
+    Z[..., 0:4] = (M @ Q[:, None, :, None])[..., 0]
+    Z[..., 4:7] = W
+    return Z.reshape(4 * ns, 7), ends, norms
+
+
+_TPLANS: dict = {}
+
+
+def _trans_plan(sched: tuple, P: int) -> dict:
+    """Constant linear maps from the RK4 stage accelerations a (4 P n_sub, d) to the
+    step-end positions and velocities (full-system RK4 with the attitude-dependent
+    acceleration; per sub-step v+ = v + h/6 (a1 + 2 a2 + 2 a3 + a4),
+    r+ = r + h v + h^2/6 (a1 + a2 + a3)):
+        v_j = v_0 + Cv_j . a,   r_j = r_0 + T_j v_0 + Cr_j . a,
+        Cv[j, (n, i)] = [n < N_j] h_n c_i / 6,
+        Cr[j, (n, i)] = [n < N_j] (h_n^2 c'_i / 6 + h_n c_i / 6 (T_{N_j} - T_{n+1})),
+    c = (1, 2, 2, 1), c' = (1, 1, 1, 0), T_k the time at sub-step k, N_j = j n_sub."""
+    key = (sched, P)
+    pl = _TPLANS.get(key)
+    if pl is not None:
+        return pl
+    n_sub = len(sched)
+    ns = P * n_sub
+    hs = np.tile([a for a, _ in sched], P)
+    scs = np.tile([b for _, b in sched], P)
+    Tk = np.concatenate([[0.0], np.cumsum(hs)])
+    ci = np.array([1.0, 2.0, 2.0, 1.0])
+    cp = np.array([1.0, 1.0, 1.0, 0.0])
+    Cv = np.zeros((P, ns, 4))
+    Cr = np.zeros((P, ns, 4))
+    for j in range(P):
+        Nj = (j + 1) * n_sub
+        hn = hs[:Nj, None]
+        Cv[j, :Nj] = hn * ci / 6.0
+        Cr[j, :Nj] = hn * hn * cp / 6.0 + hn * ci / 6.0 * (Tk[Nj] - Tk[1:Nj + 1, None])
+    Cv, Cr = Cv.reshape(P, 4 * ns), Cr.reshape(P, 4 * ns)
+    pl = dict(Cv=Cv, Cr=Cr,
+              TN=Tk[np.arange(1, P + 1) * n_sub], hs=hs, sc=scs, sc4=np.repeat(scs, 4),
+              j4=np.repeat(np.arange(ns) // n_sub, 4), n_sub=n_sub)
+    if len(_TPLANS) > 64:
+        _TPLANS.clear()
+    _TPLANS[key] = pl
+    return pl
+
+
+def rollout_sens(x0: np.ndarray, U: np.ndarray, p: RigidBodyParams, h: float, n_sub: int,
+                 normalize: bool = True, sens: bool = True, schedule=None, aux: dict | None = None,
+                 cache: dict | None = None):
+    """States at the MPC step ends and their sensitivities to the controls.
+
+    Equivalent to ``x_{j+1} = rk4(f, ., x_j, U[j], p, h, n_sub, normalize)``
+    for j = 0..P-1 (tests prove equality to 1e-12); with a ``schedule``, to
+    ``for (h_i, s_i) in schedule: x = rk4(f, ., x, s_i U[j], p, h_i, 1, False)``
+    and the quaternion renormalised at the step end.
+
+    Parameters
+    ----------
+    x0 : (nx,) initial state. U : (P, m) piecewise-constant pair controls [N].
+    h : RK4 sub-step [s]; n_sub sub-steps per MPC step (used when ``schedule``
+    is None, i.e. the schedule n_sub x (h, 1.0)).
+    schedule : sequence of (h_i [s], s_i [-]) of one MPC step: RK4 sub-step i
+    has length h_i and input s_i * U[j] (e.g. the thrust window, see
+    groundstation.mpc.problem.substep_schedule); the step length is sum h_i.
+
+    cache : 6DOF: a dict holding the last forward pass; a call with the same inputs
+    reuses it (e.g. the sensitivities at a point just evaluated without them).
+    aux : 3DOF with ``sens`` only: a dict filled with the stage data that
+    ``weighted_hessian3`` needs (second derivatives of the step-end positions and
+    velocities).
+
+    Returns
+    -------
+    X : (P+1, nx) states x_0..x_P.
+    S : (P+1, nx, P*m) d x_j / d vec(U) (row-major U), or None if not ``sens``.
+    """
+    sched = [(float(h), 1.0)] * int(n_sub) if schedule is None else [(float(a), float(b)) for a, b in schedule]
+    if not sched or any(not a > 0.0 for a, _ in sched):
+        raise ValueError("schedule needs at least one sub-step, every h_i > 0")
+    n_sub = len(sched)
+    U = np.asarray(U, dtype=float)
+    P, m = U.shape
+    if x0.shape[0] == 6:
+        return _rollout3(x0, U, p, tuple(sched), sens, aux)
+    pl = _trans_plan(tuple(sched), P)
+    key = (x0.tobytes(), U.tobytes(), id(p), tuple(sched), normalize)
+    if cache is not None and cache.get("key") == key and cache.get("p") is p:
+        fw = cache["fw"]
+    else:
+        fw = _forward6(x0, U, p, sched, normalize, pl)
+        if cache is not None:
+            cache.update(key=key, p=p, fw=fw)
+    X = fw["X"]
+    if not sens:
+        return X.copy(), None
+    return X.copy(), _sens6(x0, U, p, sched, normalize, pl, fw, aux)
+
+
+def _forward6(x0, U, p, sched, normalize, pl):
+    """6DOF forward pass: scalar attitude RK4, batched translational part (``_trans_plan``)."""
+    P = U.shape[0]
+    n_sub = len(sched)
+    ns = P * n_sub
+    J = p.inertia
+    Z, ends, norms = _att_sweep6(x0[6:10], x0[10:13], U @ p.L.T, J[0], J[1], J[2], sched, normalize)
+    qv, q4 = Z[:, 0:3], Z[:, 3:4]                                        # (4 ns, 3), (4 ns, 1)
+    Fs = (U @ p.D.T)[pl["j4"]] * pl["sc4"][:, None]                      # (4 ns, 3) body force
+    sq = np.sum(qv * Fs, axis=-1, keepdims=True)
+    qxF = _cross(qv, Fs)
+    acc = ((q4 * q4 - np.sum(qv * qv, -1, keepdims=True)) * Fs + 2 * sq * qv
+           + 2 * q4 * qxF + p.f_ext) / p.mass                           # (4 ns, 3)
+    X = np.empty((P + 1, 13))
+    X[0] = x0
+    X[1:, 0:3] = x0[0:3] + pl["TN"][:, None] * x0[3:6] + pl["Cr"] @ acc
+    X[1:, 3:6] = x0[3:6] + pl["Cv"] @ acc
+    X[1:, 6:] = ends
+    return dict(X=X, Z=Z.reshape(ns, 4, 7), ends=ends, norms=norms, Fs=Fs, sq=sq, qxF=qxF)
+
+
+def _sens6(x0, U, p, sched, normalize, pl, fw, aux=None):
+    """6DOF sensitivities d x_j / dU from the forward pass ``fw``; with ``aux`` also
+    the stage data of ``weighted_hessian6``."""
+    P, m = U.shape
+    N = P * m
+    n_sub = len(sched)
+    ns = P * n_sub
+    hs, sc = pl["hs"], pl["sc"]
+    Z, ends, norms = fw["Z"], fw["ends"], fw["norms"]
+    J = p.inertia
+    # ---- attitude stage Jacobians A_i (ns, 4, na, na) and B_i (na, m)
+    na = 7
+    A = np.zeros((ns, 4, na, na))
+    q1, q2, q3, q4s = (Z[..., i] for i in range(4))
+    w1, w2, w3 = (Z[..., 4 + i] for i in range(3))
+    cx, cy, cz = (J[2] - J[1]) / J[0], (J[0] - J[2]) / J[1], (J[1] - J[0]) / J[2]
+    hw1, hw2, hw3 = 0.5 * w1, 0.5 * w2, 0.5 * w3
+    hq1, hq2, hq3, hq4 = 0.5 * q1, 0.5 * q2, 0.5 * q3, 0.5 * q4s
+    # 0.5 Omega(w) (d qdot / d q) and 0.5 Xi(q) (d qdot / d w)
+    A[..., 0, 1], A[..., 0, 2], A[..., 0, 3] = hw3, -hw2, hw1
+    A[..., 1, 0], A[..., 1, 2], A[..., 1, 3] = -hw3, hw1, hw2
+    A[..., 2, 0], A[..., 2, 1], A[..., 2, 3] = hw2, -hw1, hw3
+    A[..., 3, 0], A[..., 3, 1], A[..., 3, 2] = -hw1, -hw2, -hw3
+    A[..., 0, 4], A[..., 0, 5], A[..., 0, 6] = hq4, -hq3, hq2
+    A[..., 1, 4], A[..., 1, 5], A[..., 1, 6] = hq3, hq4, -hq1
+    A[..., 2, 4], A[..., 2, 5], A[..., 2, 6] = -hq2, hq1, hq4
+    A[..., 3, 4], A[..., 3, 5], A[..., 3, 6] = -hq1, -hq2, -hq3
+    A[..., 4, 5], A[..., 4, 6] = -cx * w3, -cx * w2
+    A[..., 5, 4], A[..., 5, 6] = -cy * w3, -cy * w1
+    A[..., 6, 4], A[..., 6, 5] = -cz * w2, -cz * w1
+    Bt = np.zeros((na, m))
+    Bt[4:7] = p.L / J[:, None]
+
+    # ---- local sub-step maps, batched over sub-steps: M_i (ns, 4, na, na+m)
+    M = np.empty((ns, 4, na, na + m))
+    M1 = np.zeros((na, na + m))
+    M1[:, :na] = np.eye(na)
+    Bpad = np.zeros((na, na + m))
+    Bpad[:, na:] = Bt
+    Bpad = Bpad * sc[:, None, None]                  # (ns, na, na+m): input scale s_n
+    h3 = hs[:, None, None]
+    M[:, 0] = M1
+    K = np.empty((ns, 4, na, na + m))
+    for i, c in enumerate((0.5 * h3, 0.5 * h3, h3)):
+        K[:, i] = A[:, i] @ M[:, i] + Bpad
+        M[:, i + 1] = M1 + c * K[:, i]
+    K[:, 3] = A[:, 3] @ M[:, 3] + Bpad
+    PG = M1 + h3 / 6.0 * (K[:, 0] + 2 * K[:, 1] + 2 * K[:, 2] + K[:, 3])
+
+    # ---- chain over sub-steps: S_n = d a_n / d U (attitude rows). Within step j,
+    # S_{j,k+1} = T_{j,k} S_{j,k} + G_{j,k} E_j (T = PG[.., :na], G = PG[.., na:]), so
+    # S_{j,k} = Pi_{j,k} S_{j,0} + gam_{j,k} E_j with Pi, gam built for all steps at once;
+    # then only the step starts are chained (renormalisation at the step ends).
+    PGr = PG.reshape(P, n_sub, na, na + m)
+    Pi = np.empty((P, n_sub + 1, na, na + m))                   # [Pi | gam]
+    Pi[:, 0] = M1
+    for k in range(n_sub):
+        Pi[:, k + 1] = PGr[:, k, :, :na] @ Pi[:, k]
+        Pi[:, k + 1, :, na:] += PGr[:, k, :, na:]
+    Sst = np.zeros((P + 1, na, N))                               # S at the step starts / ends
+    Sn = np.zeros((na, N))
+    Spre = np.empty((P, 4, N))                                   # step-end q before renormalising
+    for j in range(P):
+        Sn = Pi[j, n_sub, :, :na] @ Sn
+        Sn[:, j * m:(j + 1) * m] += Pi[j, n_sub, :, na:]
+        Spre[j] = Sn[0:4]
+        if normalize:
+            qn = ends[j, 0:4]
+            Sn[0:4] = (Sn[0:4] - np.outer(qn, qn @ Sn[0:4])) / norms[j]
+        Sst[j + 1] = Sn
+    # sub-step starts k = 0..n_sub-1 of every step
+    Sa = Pi[:, :n_sub, :, :na] @ Sst[:P, None]                   # (P, n_sub, na, N)
+    Sa5 = Sa.reshape(P, n_sub, na, P, m)
+    Sa5[np.arange(P), :, :, np.arange(P), :] += Pi[:, :n_sub, :, na:]
+    Sa = Sa.reshape(ns, na, N)
+    # stage quaternion sensitivities: Zq_{n,i} = M_i[0:4, :na] S_n + M_i[0:4, na:] E_j
+    rows = na if aux is not None else 4                         # (q, w) rows for the Hessian
+    Zq = M[:, :, 0:rows, :na] @ Sa[:, None]                     # (ns, 4, rows, N)
+    jn = np.arange(ns) // n_sub
+    Zr = Zq.reshape(ns, 4, rows, P, m)
+    Zr[np.arange(ns), :, :, jn, :] += M[:, :, 0:rows, na:]
+    if aux is not None:
+        Za = Zq
+        Zq = np.ascontiguousarray(Za[:, :, 0:4])
+
+    # ---- translational stage sensitivities d acc_s / dU = Dq_s Zq_s / m + C^T D sigma_s / m
+    # d(C^T F)/dqv = -2 F qv^T + 2 qv F^T + 2 s I - 2 q4 [F x];  d/dq4 = 2 q4 F + 2 qv x F
+    Zs = fw["Z"].reshape(4 * ns, 7)
+    qv, q4 = Zs[:, 0:3], Zs[:, 3:4]
+    Fm, sq, qxF = fw["Fs"], fw["sq"], fw["qxF"]
+    Dq = np.empty((4 * ns, 3, 4))
+    Dq[:, :, 0:3] = 2 * (qv[:, :, None] * Fm[:, None, :] - Fm[:, :, None] * qv[:, None, :])
+    F1, F2, F3 = Fm[:, 0], Fm[:, 1], Fm[:, 2]
+    t4 = 2 * q4[:, 0]
+    s2 = 2 * sq[:, 0]
+    Dq[:, 0, 0] += s2
+    Dq[:, 1, 1] += s2
+    Dq[:, 2, 2] += s2
+    Dq[:, 0, 1] += t4 * F3                                 # - 2 q4 [F x]
+    Dq[:, 0, 2] -= t4 * F2
+    Dq[:, 1, 0] -= t4 * F3
+    Dq[:, 1, 2] += t4 * F1
+    Dq[:, 2, 0] += t4 * F2
+    Dq[:, 2, 1] -= t4 * F1
+    Dq[:, :, 3] = 2 * q4 * Fm + 2 * qxF
+    # d acc / du = C^T D / m,  C^T = (q4^2 - |qv|^2) I + 2 qv qv^T + 2 q4 [qv x]
+    Ct = 2 * qv[:, :, None] * qv[:, None, :]
+    dg = q4[:, 0] ** 2 - np.sum(qv * qv, -1)
+    Ct[:, 0, 0] += dg
+    Ct[:, 1, 1] += dg
+    Ct[:, 2, 2] += dg
+    a1, a2, a3 = t4 * qv[:, 0], t4 * qv[:, 1], t4 * qv[:, 2]
+    Ct[:, 0, 1] -= a3
+    Ct[:, 0, 2] += a2
+    Ct[:, 1, 0] += a3
+    Ct[:, 1, 2] -= a1
+    Ct[:, 2, 0] -= a2
+    Ct[:, 2, 1] += a1
+    dacc = (Dq / p.mass) @ Zq.reshape(4 * ns, 4, N)                     # (4 ns, 3, N)
+    if aux is not None:
+        aux.update(A=A, PGa=PG[:, :, :na], Dq=Dq / p.mass, Za=Za.reshape(4 * ns, na, N), Spre=Spre,
+                   ends=ends, norms=norms, Zs=Zs, Fs=Fm, plan=pl, P=P, m=m, n_sub=n_sub, D=p.D, mass=p.mass, J=J,
+                   normalize=normalize)
+    du = (Ct @ p.D) * (pl["sc4"] / p.mass)[:, None, None]             # (4 ns, 3, m)
+    dacc.reshape(4 * ns, 3, P, m)[np.arange(4 * ns), :, pl["j4"], :] += du
+    dacc = dacc.reshape(4 * ns, 3 * N)
+    S = np.zeros((P + 1, 13, N))
+    S[1:, 0:3] = (pl["Cr"] @ dacc).reshape(P, 3, N)
+    S[1:, 3:6] = (pl["Cv"] @ dacc).reshape(P, 3, N)
+    S[1:, 6:] = Sst[1:]
+    return S
+
+
+_PLANS3: dict = {}
+
+
+def _plan3(p: RigidBodyParams, sched: tuple, P: int, m: int) -> dict:
+    """Constants of the 3DOF rollout (they depend on the schedule and p only).
+
+    theta and w are linear: thetadot = w, wdot = alpha_j = L u_j / J (times the
+    input scale of the sub-step), and RK4 of this linear system is exact. So the
+    stage angles (s = sub-step n, stage i = 1..4, RK4 stage points
+    (th, w), (th + h/2 w, w + h/2 a), (th + h/2 (w + h/2 a), w + h/2 a),
+    (th + h (w + h/2 a), w + h a)) and the step ends are affine in
+    (theta_0, w_0, U): rows [c_th0, c_w0, t (N)]. r and v at the step ends are
+    linear in the stage accelerations (``_trans_plan``).
+    """
+    key = (id(p), sched, P, m)
+    pl = _PLANS3.get(key)
+    if pl is not None and pl["p"] is p:
+        return pl
+    N = P * m
+    Lj = p.L[0] / p.inertia[0]                        # (m,) alpha per unit u
+    nb = 2 + P                                        # basis [theta_0, w_0, alpha_0..alpha_{P-1}]
+    th = np.zeros(nb)
+    th[0] = 1.0
+    w = np.zeros(nb)
+    w[1] = 1.0
+    st_th, end_th, end_w = [], [], []
+    for j in range(P):
+        for h, sc in sched:
+            hh = 0.5 * h
+            a = np.zeros(nb)
+            a[2 + j] = sc
+            st_th += [th, th + hh * w, th + hh * (w + hh * a), th + h * (w + hh * a)]
+            th = th + h * w + 0.5 * h * h * a
+            w = w + h * a
+        end_th.append(th)
+        end_w.append(w)
+
+    def toU(C):
+        C = np.asarray(C)
+        return C[:, 0], C[:, 1], (C[:, 2:, None] * Lj[None, None, :]).reshape(C.shape[0], N)
+
+    pl = dict(_trans_plan(sched, P), p=p, st=toU(st_th), end_th=toU(end_th), end_w=toU(end_w), P=P, m=m)
+    if len(_PLANS3) > 64:
+        _PLANS3.clear()
+    _PLANS3[key] = pl
+    return pl
+
+
+def _rollout3(x0, U, p, sched, sens, aux):
+    """3DOF rollout_sens with the constants of ``_plan3`` (matrix products only)."""
+    P, m = U.shape
+    N = P * m
+    pl = _plan3(p, sched, P, m)
+    u = U.ravel()
+    a0, b0, T = pl["st"]
+    th = a0 * x0[4] + b0 * x0[5] + T @ u                 # (4 ns,) stage angles
+    c, sn = np.cos(th), np.sin(th)
+    F = (U @ p.D.T)[pl["j4"]] * pl["sc4"][:, None]        # (4 ns, 2) body force per stage
+    acc = np.empty((th.size, 2))
+    acc[:, 0] = (c * F[:, 0] - sn * F[:, 1] + p.f_ext[0]) / p.mass
+    acc[:, 1] = (sn * F[:, 0] + c * F[:, 1] + p.f_ext[1]) / p.mass
+    X = np.empty((P + 1, 6))
+    X[0] = x0
+    X[1:, 0:2] = x0[0:2] + pl["TN"][:, None] * x0[2:4] + pl["Cr"] @ acc
+    X[1:, 2:4] = x0[2:4] + pl["Cv"] @ acc
+    e0, e1, Te = pl["end_th"]
+    X[1:, 4] = e0 * x0[4] + e1 * x0[5] + Te @ u
+    w0, w1, Tw = pl["end_w"]
+    X[1:, 5] = w0 * x0[4] + w1 * x0[5] + Tw @ u
+    if not sens:
+        return X, None
+    # d acc_s / dU = dth_s t_s^T + du_s (block of step j(s)):
+    #   dth_s = R'(th_s) F_s / m,  du_s = R(th_s) D sigma_s / m
+    dth = np.empty_like(acc)
+    dth[:, 0] = (-sn * F[:, 0] - c * F[:, 1]) / p.mass
+    dth[:, 1] = (c * F[:, 0] - sn * F[:, 1]) / p.mass
+    Dx, Dy = p.D[0], p.D[1]
+    scm = pl["sc4"][:, None] / p.mass
+    du = np.empty((th.size, 2, m))
+    du[:, 0] = (c[:, None] * Dx - sn[:, None] * Dy) * scm
+    du[:, 1] = (sn[:, None] * Dx + c[:, None] * Dy) * scm
+    dacc = dth[:, :, None] * T[:, None, :]                             # (4 ns, 2, N)
+    dacc.reshape(th.size, 2, P, m)[np.arange(th.size), :, pl["j4"], :] += du
+    dacc = dacc.reshape(th.size, 2 * N)
+    S = np.zeros((P + 1, 6, N))
+    S[1:, 0:2] = (pl["Cr"] @ dacc).reshape(P, 2, N)
+    S[1:, 2:4] = (pl["Cv"] @ dacc).reshape(P, 2, N)
+    S[1:, 4] = Te
+    S[1:, 5] = Tw
+    if aux is not None:
+        aux.update(plan=pl, T=T, dth=dth, du=du)
+    return X, S
+
+
+def weighted_hessian3(aux: dict, Wr: np.ndarray, Wv: np.ndarray) -> np.ndarray:
+    """3DOF: Hessian d^2/dU^2 of sum_j (Wr_j . r_j + Wv_j . v_j) (N, N), j = 1..P the
+    step ends, Wr, Wv (P, 2) fixed weights; ``aux`` from ``rollout_sens(..., aux=)``.
+
+    The stage angles theta_s = theta_0 + t_s^T U are linear in U and r, v at the step
+    ends are linear in the stage accelerations a_s = R(theta_s) F_s / m (+ f_ext / m),
+    F_s = D u_j(s) sigma_s (see ``_plan3``: r_j = .. + Cr_j . a, v_j = .. + Cv_j . a).
+    With mu_s = sum_j (Wr_j Cr[j, s] + Wv_j Cv[j, s]) (2,):
+        d^2 (mu_s . a_s) = (mu_s . R'' F_s / m) t_s t_s^T + t_s b_s^T + b_s t_s^T,
+    R'' = -R, b_s = (mu_s^T R'(theta_s) D sigma_s / m) in the block of u_j(s).
+    """
+    pl, T, dth, du = aux["plan"], aux["T"], aux["dth"], aux["du"]
+    P, m = pl["P"], pl["m"]
+    mu = pl["Cr"].T @ Wr + pl["Cv"].T @ Wv                    # (4 ns, 2)
+    # dth = R' F / m, R' = [[-s, -c], [c, -s]], R'' = -R  ->  R'' F / m = [-dth_2, dth_1]
+    alpha = mu[:, 1] * dth[:, 0] - mu[:, 0] * dth[:, 1]
+    # R' D = [-(R D)_2 ; (R D)_1] with du = R D sigma / m
+    bs = mu[:, 1, None] * du[:, 0] - mu[:, 0, None] * du[:, 1]  # (4 ns, m)
+    H = (T.T * alpha) @ T
+    # sum_s t_s b_s^T with b_s in block j(s): per block k, T_k^T bs_k
+    ns4 = T.shape[0]
+    Tb = T.reshape(P, ns4 // P, P * m)                         # stages grouped by step
+    TB = np.einsum("kln,klm->nkm", Tb, bs.reshape(P, ns4 // P, m)).reshape(P * m, P * m)
+    return H + TB + TB.T
+
+
+def weighted_hessian6(aux: dict, lam: np.ndarray) -> np.ndarray:
+    """6DOF: Hessian d^2/dU^2 of phi = sum_j lam_j . x_j (N, N), j = 1..P the step
+    ends, lam (P, 13) fixed weights; ``aux`` from ``rollout_sens(..., aux=)``.
+
+    phi is a composition of linear maps and nonlinear elementary nodes (per RK4 stage
+    s: vdot(q_s, u) = C(q_s)^T D u sigma / m, qdot = 0.5 Omega(w_s) q_s,
+    wdot = J^-1 (L u - w_s x J w_s); per step end the renormalisation q / |q|), so
+        d^2 phi = sum_nodes (d in / dU)^T (out_bar . d^2 node) (d in / dU),
+    out_bar = d phi / d(node output) from one adjoint sweep backwards through the RK4
+    stages (k_bar_i = h/6 b_i a_bar + c_{i+1} h z_bar_{i+1}, z_bar_i = A_i^T k_bar_i +
+    (d acc_i / d q)^T mu_i, a_bar <- a_bar + sum_i z_bar_i), mu_s = d phi / d acc_s =
+    Cr^T lam_r + Cv^T lam_v (r, v are linear in the stage accelerations). The inputs'
+    Jacobians are the stage sensitivities of the forward pass.
+    """
+    pl, A, Dq, Za, Spre = aux["plan"], aux["A"], aux["Dq"], aux["Za"], aux["Spre"]
+    ends, norms, Zs, Fs = aux["ends"], aux["norms"], aux["Zs"], aux["Fs"]
+    P, m, n_sub, mass, J = aux["P"], aux["m"], aux["n_sub"], aux["mass"], aux["J"]
+    N = P * m
+    ns = P * n_sub
+    hs = pl["hs"]
+    mu = pl["Cr"].T @ lam[:, 0:3] + pl["Cv"].T @ lam[:, 3:6]          # (4 ns, 3) d phi / d acc_s
+    dq_mu = np.einsum("sij,si->sj", Dq, mu)                             # (4 ns, 4) (d acc/d q)^T mu
+    d7 = np.zeros((ns, 4, 7))
+    d7[..., 0:4] = dq_mu.reshape(ns, 4, 4)
+    At = np.swapaxes(A, -1, -2)                                         # (ns, 4, 7, 7)
+    h1 = hs[:, None]
+    bw = (1.0, 2.0, 2.0, 1.0)
+    cn = (0.5, 0.5, 1.0)                  # z_{i+1} = a + c_i h k_i
+
+    def stages(abar_next):
+        """k_bar (ns, 4, 7) and sum_i z_bar_i (ns, 7) of every sub-step, for given
+        adjoints a_bar_{n+1} (ns, 7), batched over sub-steps."""
+        kb = np.empty((ns, 4, 7))
+        zsum = np.zeros((ns, 7))
+        zb = None
+        for i in (3, 2, 1, 0):
+            k_i = (h1 / 6.0 * bw[i]) * abar_next
+            if zb is not None:
+                k_i = k_i + (cn[i] * h1) * zb
+            kb[:, i] = k_i
+            zb = (At[:, i] @ k_i[..., None])[..., 0] + d7[:, i]
+            zsum += zb
+        return kb, zsum
+
+    # a_bar_n = PGa_n^T a_bar_{n+1} + b_n (b: the mu-driven part, a_bar = 0 in ``stages``);
+    # then the step ends add lam and the renormalisation's adjoint
+    _, bn = stages(np.zeros((ns, 7)))
+    PGt = np.swapaxes(aux["PGa"], -1, -2)
+    abar_next = np.empty((ns, 7))
+    abar = np.zeros(7)
+    alpha_post = np.zeros((P, 4))
+    for n in range(ns - 1, -1, -1):
+        if (n + 1) % n_sub == 0:
+            j = n // n_sub
+            abar = abar + lam[j, 6:13]
+            if aux["normalize"]:
+                qh = ends[j, 0:4]
+                alpha_post[j] = abar[0:4]
+                abar[0:4] = (abar[0:4] - qh * (qh @ abar[0:4])) / norms[j]
+        abar_next[n] = abar
+        abar = PGt[n] @ abar + bn[n]
+    kbar, _ = stages(abar_next)
+    kb = kbar.reshape(4 * ns, 7)
+    # --- node second derivatives in z = (q, w), per stage
+    qv, q4 = Zs[:, 0:3], Zs[:, 3]
+    F = Fs                                                              # (4 ns, 3) body force
+    muF = np.sum(mu * F, -1)
+    Fxmu = _cross(F, mu)
+    Hzz = np.zeros((4 * ns, 7, 7))
+    Hzz[:, 0:3, 0:3] = (2 * (F[:, :, None] * mu[:, None, :] + mu[:, :, None] * F[:, None, :])
+                        - 2 * muF[:, None, None] * np.eye(3)) / mass
+    Hzz[:, 0:3, 3] = Hzz[:, 3, 0:3] = 2 * Fxmu / mass
+    Hzz[:, 3, 3] = 2 * muF / mass
+    # qdot node, adjoint kappa: d^2 / dq dw_c = 0.5 Omega_c^T kappa
+    k0, k1, k2, k3 = kb[:, 0], kb[:, 1], kb[:, 2], kb[:, 3]
+    Hqw = 0.5 * np.stack([np.stack([-k3, -k2, k1, k0], -1), np.stack([k2, -k3, -k0, k1], -1),
+                          np.stack([-k1, k0, -k3, k2], -1)], -1)        # (4 ns, 4, 3)
+    Hzz[:, 0:4, 4:7] = Hqw
+    Hzz[:, 4:7, 0:4] = np.swapaxes(Hqw, -1, -2)
+    # wdot node, adjoint rho: wdot = J^-1 L u - (c_x w2 w3, c_y w3 w1, c_z w1 w2)
+    cx, cy, cz = (J[2] - J[1]) / J[0], (J[0] - J[2]) / J[1], (J[1] - J[0]) / J[2]
+    r1, r2, r3 = kb[:, 4], kb[:, 5], kb[:, 6]
+    Hzz[:, 4, 5] = Hzz[:, 5, 4] = -cz * r3
+    Hzz[:, 4, 6] = Hzz[:, 6, 4] = -cy * r2
+    Hzz[:, 5, 6] = Hzz[:, 6, 5] = -cx * r1
+    Zf = Za.reshape(4 * ns * 7, N)
+    H = Zf.T @ (Hzz @ Za).reshape(4 * ns * 7, N)
+    # --- q-u cross term of the vdot node: d^2 (mu . C^T F) / dq dF, times D sigma
+    HqF = np.empty((4 * ns, 4, 3))
+    qmu = np.sum(qv * mu, -1)
+    HqF[:, 0:3, :] = 2 * (mu[:, :, None] * qv[:, None, :] - qv[:, :, None] * mu[:, None, :]
+                          + qmu[:, None, None] * np.eye(3))
+    t4 = 2 * q4
+    HqF[:, 0, 1] += t4 * mu[:, 2]                                       # - 2 q4 [mu x]
+    HqF[:, 0, 2] -= t4 * mu[:, 1]
+    HqF[:, 1, 0] -= t4 * mu[:, 2]
+    HqF[:, 1, 2] += t4 * mu[:, 0]
+    HqF[:, 2, 0] += t4 * mu[:, 1]
+    HqF[:, 2, 1] -= t4 * mu[:, 0]
+    HqF[:, 3, :] = 2 * q4[:, None] * mu + 2 * _cross(mu, qv)
+    Hqu = (HqF / mass) @ aux["D"] * pl["sc4"][:, None, None]            # (4 ns, 4, m)
+    # block j: sum over the stages s of step j of Zq_s^T Hqu_s  (one batched product)
+    Zqb = np.swapaxes(Za[:, 0:4].reshape(P, 4 * n_sub * 4, N), 1, 2)     # (P, N, 16 n_sub)
+    Hc = Zqb @ Hqu.reshape(P, 4 * n_sub * 4, m)                          # (P, N, m)
+    Hc = np.swapaxes(Hc, 0, 1).reshape(N, N)
+    H += Hc + Hc.T
+    # --- renormalisation nodes: d^2 (alpha . q / |q|) / dq^2 at q = |q| qh
+    if aux["normalize"]:
+        qh, al = ends[:, 0:4], alpha_post
+        aq = np.sum(al * qh, -1)[:, None, None]
+        Hn = (-(al[:, :, None] * qh[:, None, :] + qh[:, :, None] * al[:, None, :]) - aq * np.eye(4)
+              + 3 * aq * qh[:, :, None] * qh[:, None, :]) / (norms ** 2)[:, None, None]
+        H += Spre.reshape(P * 4, N).T @ (Hn @ Spre).reshape(P * 4, N)
+    return H
