@@ -47,14 +47,15 @@ def test_6dof_thr9_delay0_completes_and_never_fires_thruster_9(six_d0):
     _never_commands_failed(six_d0, [9])
 
 
-def test_6dof_thr9_delay0_fuel_not_above_piecewise(six_d0):
-    # issue 5: no more propellant than the piecewise planner on the same maneuver
-    # (measured 1.55 % of a tank at 300 s). Thesis Table 6.3: piecewise 2.5 %,
-    # MPC 2.6 % ("a little more fuel") with the Table 6.2 weights; measured here 1.52 %
-    # with the tuned weights (controller.TUNED_WEIGHTS_6DOF), 2.13 % with the thesis variant.
+def test_6dof_thr9_delay0_fuel_not_above_piecewise():
+    # issue 5: no more propellant than the piecewise planner on the same maneuver, both
+    # over the same 300 s run (the piecewise planner completes at 83 s). Thesis Table 6.3:
+    # piecewise 2.5 %, MPC 2.6 % ("a little more fuel") with the Table 6.2 weights; measured
+    # here 1.53 % vs 1.55 % with the tuned weights (controller.TUNED_WEIGHTS_6DOF).
+    mpc = _run(vehicle="6dof", failed=(9,), duration_s=300.0).summary
     pw = run_sim(SimOptions(controller="piecewise", vehicle="6dof", failed=(9,), duration_s=300.0)).summary
-    assert pw["completed"], pw
-    assert six_d0.summary["fuel_pct"] <= pw["fuel_pct"], (six_d0.summary["fuel_pct"], pw["fuel_pct"])
+    assert mpc["completed"] and pw["completed"], (mpc, pw)
+    assert mpc["fuel_pct"] <= pw["fuel_pct"], (mpc["fuel_pct"], pw["fuel_pct"])
 
 
 @pytest.fixture(scope="module")
