@@ -8,7 +8,7 @@ Problem
            lo <= x <= hi           (box; an active bound fixes the variable)
 
 H must be positive definite on the null space of the working set (the SQP
-passes a Gauss-Newton or damped-BFGS matrix plus a small diagonal).
+passes a convexified exact, Gauss-Newton or damped-BFGS matrix plus a small diagonal).
 
 Phase 1: if no feasible start is known, the elastic problem
     min 1^T (s+ + s- + s_in) + eps/2 |x - x_bar|^2
