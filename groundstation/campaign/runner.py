@@ -127,6 +127,7 @@ def run_campaign(settings: CampaignSettings, specs: list[RunSpec], out: Path, jo
     res = CampaignRun(planned=len(specs), skipped=len(specs) - len(todo))
     preload()
     code = code_version()
+    n_before = len(load_records(out))
     writer = ResultWriter(out)
     t0 = time.perf_counter()
 
@@ -145,6 +146,12 @@ def run_campaign(settings: CampaignSettings, specs: list[RunSpec], out: Path, jo
             _pool(settings, todo, jobs, code, record)
     except KeyboardInterrupt:
         res.interrupted = True
+        # the file is the truth: a Ctrl-C between a record's write and its count (it can
+        # land at any bytecode, and in a pool the signal may be taken by another thread)
+        # would otherwise leave a kept record the summary does not count
+        writer.close()
+        new = load_records(out)[n_before:]
+        res.ran, res.errors = len(new), sum(r.get("status") == "error" for r in new)
     finally:
         writer.close()
         res.wall_time_s = round(time.perf_counter() - t0, 1)
