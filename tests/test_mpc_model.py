@@ -282,6 +282,22 @@ def test_variants_thesis_exact_and_tuned_windowed():
             make_mpc(v, v.mask([]), x_ref, SimpleNamespace(mpc_variant="fast"))
 
 
+def _check_weighted_hessian(mdl, z, W):
+    """Model.evaluate(hess=True)'s sum_j W_j . d^2 e_j / dz^2 at z: symmetric, and equal to
+    central differences of the analytic error Jacobian (W: (p, ne) weights)."""
+    P, ne = W.shape
+    n = z.size
+    H = mdl.evaluate(z, True, hess=True)[5][1](W)
+
+    def grad(z):
+        Jr = mdl.evaluate(z, True)[1]
+        return np.einsum("jk,jkn->n", W, Jr[:P * ne].reshape(P, ne, n) / mdl.sqrtQ[:, None])
+    eps = 1e-6
+    Hf = np.array([(grad(z + eps * e) - grad(z - eps * e)) / (2 * eps) for e in np.eye(n)]).T
+    assert np.max(np.abs(H - H.T)) <= 1e-12 * np.max(np.abs(H))
+    assert np.max(np.abs(H - Hf)) <= 1e-6 * np.max(np.abs(Hf))
+
+
 @pytest.mark.parametrize("att", list(AttitudeError), ids=lambda a: a.value)
 @pytest.mark.parametrize("windowed", [False, True], ids=["averaged", "windowed"])
 def test_3dof_exact_second_order_term_matches_fd(att, windowed):
@@ -296,15 +312,7 @@ def test_3dof_exact_second_order_term_matches_fd(att, windowed):
     rng = np.random.default_rng(4)
     z = rng.uniform(-1, 1, 30)
     W = rng.normal(size=(10, 6))
-    H = mdl.evaluate(z, True, hess=True)[5][1](W)
-
-    def grad(z):
-        Jr = mdl.evaluate(z, True)[1]
-        return np.einsum("jk,jkn->n", W, Jr[:60].reshape(10, 6, 30) / mdl.sqrtQ[:, None])
-    eps = 1e-6
-    Hf = np.array([(grad(z + eps * e) - grad(z - eps * e)) / (2 * eps) for e in np.eye(30)]).T
-    assert np.max(np.abs(H - H.T)) <= 1e-12 * np.max(np.abs(H))
-    assert np.max(np.abs(H - Hf)) <= 1e-6 * np.max(np.abs(Hf))
+    _check_weighted_hessian(mdl, z, W)
 
 
 @pytest.mark.parametrize("windowed", [False, True], ids=["averaged", "windowed"])
@@ -322,12 +330,4 @@ def test_6dof_exact_second_order_term_matches_fd(windowed):
     rng = np.random.default_rng(6)
     z = rng.uniform(-1, 1, 30)
     W = rng.normal(size=(5, 12))
-    H = mdl.evaluate(z, True, hess=True)[5][1](W)
-
-    def grad(z):
-        Jr = mdl.evaluate(z, True)[1]
-        return np.einsum("jk,jkn->n", W, Jr[:60].reshape(5, 12, 30) / mdl.sqrtQ[:, None])
-    eps = 1e-6
-    Hf = np.array([(grad(z + eps * e) - grad(z - eps * e)) / (2 * eps) for e in np.eye(30)]).T
-    assert np.max(np.abs(H - H.T)) <= 1e-12 * np.max(np.abs(H))
-    assert np.max(np.abs(H - Hf)) <= 1e-6 * np.max(np.abs(Hf))
+    _check_weighted_hessian(mdl, z, W)
