@@ -1,5 +1,6 @@
 """The project's SQP on problems with known solutions (thesis Table 5.1 / eq. 5.4)."""
 
+import dataclasses
 import time
 
 import numpy as np
@@ -129,3 +130,31 @@ def test_newton_on_a_qp_stops_after_one_step():
     lam = (A @ -g - b) / 3.0
     np.testing.assert_allclose(r.x, -g - A[0] * lam, atol=1e-12)
     assert r.status is SQPStatus.CONVERGED and r.iterations == 1
+
+
+def test_lin_ratio_is_the_worst_significant_constraint_ratio():
+    """_lin_ratio: actual / predicted drop of |c_i|, minimum over the constraints that carry
+    at least a tenth of the predicted l1 drop (hand-computed example)."""
+    from groundstation.mpc.sqp import _lin_ratio
+
+    c = np.array([1.0, -2.0, 0.01])
+    lin = np.array([0.0, 0.0, 0.0])          # predicted drops 1, 2, 0.01 (the last one is < 0.3)
+    act = np.array([0.5, -0.2, 5.0])         # actual drops 0.5, 1.8 (and -4.99: ignored)
+    assert _lin_ratio(c, lin, act) == pytest.approx(0.5)
+    assert _lin_ratio(c, c, act) == 1.0      # no predicted drop: nothing to test
+
+
+def test_b_ii_guess_first_step_ratio_test_avoids_the_infeasible_basin():
+    """B_ii from U0 = umax [0.5, 0.5, 0] (mpc-benchmark.md): the first Newton step on the
+    sin attitude constraint near its turning point overshoots into the theta ~ 0 basin where
+    the terminal y-velocity is unreachable (IPOPT from U = 0 stops there: residual 9.3e-3).
+    With the first-step ratio test the SQP reaches the best-known optimum 411.452 without a
+    restart (measured 6 iterations); without it, 22 iterations over three restarts."""
+    inst = next(i for i in instances() if i.name == "B_ii_guess")
+    pr = dataclasses.replace(inst.problem, restarts=0)
+    r = pr.solve(inst.x0, inst.x_ref, warm_start=inst.U0)
+    assert r.status is SQPStatus.CONVERGED and r.violation <= 1e-9
+    assert abs(r.cost - 411.452) / 411.452 <= 1e-5
+    assert r.iterations <= 8
+    off = pr.solve(inst.x0, inst.x_ref, warm_start=inst.U0, options=SQPOptions(lin_ratio=0.0))
+    assert off.violation > 1e-3                 # the basin, without restarts

@@ -87,6 +87,15 @@ class SQPOptions:
     feasible point with a lower model value, so the step is a descent step).
     nu_stall : iterations allowed with the QP slacks active while nu > nu_max
     before returning INFEASIBLE (a stationary point of the infeasibility).
+    lin_ratio : ratio test on the first step (0 disables): if the first QP needs
+    slacks, a trial step x + a p that the merit accepts is still rejected (a
+    halved) when some equality constraint with a significant predicted reduction
+    of |c_i| (at least a tenth of the predicted l1 reduction) achieves less than
+    lin_ratio of it (``_lin_ratio``): the linearisation of c at the initial guess
+    is not trusted that far. Only the first iteration, where the step comes from an
+    arbitrary start and nu is still its initial value, not yet grown towards the
+    multipliers; applied on every elastic iteration it was measured to bring no bench
+    gain and to change the 3DOF closed loop (thr 5, delay 2: fuel 2.2539 -> 2.2218 %).
     """
 
     hessian: HessianKind = HessianKind.EXACT
@@ -102,6 +111,7 @@ class SQPOptions:
     qp_max_iter: int = 120
     eig_floor: float = 1e-6
     nu_stall: int = 0
+    lin_ratio: float = 0.25
 
 
 @dataclass
@@ -127,6 +137,19 @@ def _viol(ev: Evaluation) -> tuple[float, float]:
         a = np.maximum(ev.c_in, 0.0)
         v1, vm = v1 + float(a.sum()), max(vm, float(a.max()))
     return v1, vm
+
+
+def _lin_ratio(c: np.ndarray, lin: np.ndarray, act: np.ndarray) -> float:
+    """Trust-region-like quality of the linearisation of c along a step: the least
+    actual / predicted reduction of |c_i| over the constraints whose predicted
+    reduction |c_i| - |lin_i| is at least a tenth of the predicted l1 reduction
+    |c|_1 - |lin|_1 (1.0 if there is none). lin = c + a C p, act = c(x + a p)."""
+    pred = np.abs(c) - np.abs(lin)
+    tot = float(np.sum(pred))
+    sig = pred > 0.1 * tot
+    if tot <= 0.0 or not sig.any():
+        return 1.0
+    return float(np.min((np.abs(c[sig]) - np.abs(act[sig])) / pred[sig]))
 
 
 def _least_norm(A: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -362,12 +385,23 @@ def sqp(evaluate: Callable[[np.ndarray, bool], Evaluation], x0: np.ndarray, lo: 
             break
         D = min(D, -1e-16)
         a, accepted, ev_new, x_new = 1.0, False, None, None
+        # first step, elastic (slacks active): nu is still nu0-ish, a penalty rather than a
+        # multiplier estimate, and the merit can accept a step that the linearisation of c
+        # badly mispredicts (B_ii_guess: the attitude constraint sin(theta_r - theta) near
+        # its turning point; theta overshoots into the theta ~ 0 basin where the terminal
+        # y-velocity is unreachable, 22 iterations and 3 restarts); the ratio test
+        # _lin_ratio halves such a step as well (B_ii_guess: 6 iterations, no restart)
+        ratio_test = ne > 0 and options.lin_ratio > 0 and k == 1 and float(np.sum(s)) > options.ctol
+        Cp = ev.J_eq @ p if ratio_test else None
         for bt in range(options.max_backtracks):
             if over():
                 break
             xt = np.clip(x + a * p, lo, hi)
             et = evaluate(xt, False)               # derivatives only once accepted (below)
             if np.isfinite(et.f) and merit(et) <= phi0 + 1e-4 * a * D:
+                if ratio_test and _lin_ratio(ev.c_eq, ev.c_eq + a * Cp, et.c_eq) < options.lin_ratio:
+                    a *= 0.5
+                    continue
                 accepted, x_new, ev_new = True, xt, None
                 break
             if bt == 0 and ne and et.c_eq is not None and np.isfinite(et.f):
