@@ -147,16 +147,22 @@ def test_windowed_schedule_is_window_then_coast_per_period(name):
     assert MPCProblem.thesis(v).schedule is None
 
 
-@pytest.mark.parametrize("name", ["6dof", "3dof"])
-def test_windowed_rollout_equals_rk4_per_substep(name):
-    rng = np.random.default_rng(4)
+def _windowed_case(name, seed):
+    """(vehicle, a small random state with |q| = 1, the windowed problem, random in-bound
+    pair controls (p, m)) for the windowed-rollout checks."""
+    rng = np.random.default_rng(seed)
     v, x0 = _state(name, rng)
     x0 *= 0.3
     if v.nx == 13:
         x0[6:10] /= np.linalg.norm(x0[6:10])
     _, pr = _windowed(name)
+    return v, x0, pr, rng.uniform(-v.u_pair_max, v.u_pair_max, size=(pr.horizon, v.n_pairs))
+
+
+@pytest.mark.parametrize("name", ["6dof", "3dof"])
+def test_windowed_rollout_equals_rk4_per_substep(name):
+    v, x0, pr, U = _windowed_case(name, 4)
     p = pr.params
-    U = rng.uniform(-v.u_pair_max, v.u_pair_max, size=(pr.horizon, v.n_pairs))
     X, _ = rollout_sens(x0, U, p, 1.0, 1, schedule=pr.schedule)
     ref = [x0]
     for j in range(pr.horizon):
@@ -172,14 +178,8 @@ def test_windowed_rollout_equals_rk4_per_substep(name):
 
 @pytest.mark.parametrize("name", ["6dof", "3dof"])
 def test_windowed_sensitivities_match_finite_differences(name):
-    rng = np.random.default_rng(5)
-    v, x0 = _state(name, rng)
-    x0 *= 0.3
-    if v.nx == 13:
-        x0[6:10] /= np.linalg.norm(x0[6:10])
-    _, pr = _windowed(name)
+    v, x0, pr, U = _windowed_case(name, 5)
     p, sch = pr.params, pr.schedule
-    U = rng.uniform(-v.u_pair_max, v.u_pair_max, size=(pr.horizon, v.n_pairs))
     _, S = rollout_sens(x0, U, p, 1.0, 1, schedule=sch)
     eps = 1e-7
     Sf = np.zeros_like(S)

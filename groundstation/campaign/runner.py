@@ -146,15 +146,15 @@ def run_campaign(settings: CampaignSettings, specs: list[RunSpec], out: Path, jo
             _pool(settings, todo, jobs, code, record)
     except KeyboardInterrupt:
         res.interrupted = True
-        # the file is the truth: a Ctrl-C between a record's write and its count (it can
-        # land at any bytecode, and in a pool the signal may be taken by another thread)
-        # would otherwise leave a kept record the summary does not count
-        writer.close()
-        new = load_records(out)[n_before:]
-        res.ran, res.errors = len(new), sum(r.get("status") == "error" for r in new)
     finally:
         writer.close()
         res.wall_time_s = round(time.perf_counter() - t0, 1)
+    if res.interrupted:
+        # the file is the truth: a Ctrl-C between a record's write and its count (it can
+        # land at any bytecode, and in a pool the signal may be taken by another thread)
+        # would otherwise leave a kept record the summary does not count
+        new = load_records(out)[n_before:]
+        res.ran, res.errors = len(new), sum(r.get("status") == "error" for r in new)
     return res
 
 
