@@ -12,9 +12,9 @@ update of the Lagrangian Hessian (Powell: theta = 1 if s'y >= 0.2 s'Bs, else
 0.8 s'Bs / (s'Bs - s'y), y <- theta y + (1 - theta) B s), or (EXACT, the default)
 the exact Lagrangian Hessian 2 J_r^T J_r + Evaluation.hess2(lam) in the local phase
 (linearisation consistent, last step full), made positive definite on the null space
-of C by + rho C^T C (gradient shifted by rho C^T c, so the QP is unchanged; a large
+of C by + rho_aug C^T C (gradient shifted by rho_aug C^T c, so the QP is unchanged; a large
 diagonal on variables at a bound), and Gauss-Newton elsewhere or when no moderate
-rho suffices. Evaluations are derived lazily: trial points without derivatives, the
+rho_aug suffices. Evaluations are derived lazily: trial points without derivatives, the
 accepted one with them.
 
 Merit (exact l1 penalty):  phi(x) = f(x) + nu (|c(x)|_1 + |max(d(x), 0)|_1),
@@ -139,6 +139,9 @@ def _viol(ev: Evaluation) -> tuple[float, float]:
     return v1, vm
 
 
+_EPS_SLACK = 1e-12        # Hessian diagonal of the elastic slacks (strictly convex QP)
+
+
 def _lin_ratio(c: np.ndarray, lin: np.ndarray, act: np.ndarray) -> float:
     """Trust-region-like quality of the linearisation of c along a step: the least
     actual / predicted reduction of |c_i| over the constraints whose predicted
@@ -220,215 +223,163 @@ def sqp(evaluate: Callable[[np.ndarray, bool], Evaluation], x0: np.ndarray, lo: 
     ``evaluate(x, derivatives)`` returns an ``Evaluation`` (derivative fields
     may be None when ``derivatives`` is False).
     """
-    t0 = time.perf_counter()
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    x = np.clip(np.asarray(x0, float).copy(), lo, hi)
-    if not np.all(np.isfinite(x)):
-        raise ValueError("initial guess contains NaN")
-    n = x.size
-    ev = evaluate(x, True)
-    ne = 0 if ev.c_eq is None else ev.c_eq.size
-    ni = 0 if ev.c_in is None else ev.c_in.size
-    nu = options.nu0
-    B = np.eye(n)
-    A2 = np.zeros((n, n))                # structured second-order term (STRUCTURED)
-    full_prev = False                    # last step was a full step (use A2 only then)
-    consistent = ne == 0                 # last QP needed no slacks (EXACT: second-order term on)
-    lam_eq, lam_in = np.zeros(ne), np.zeros(ni)
-    status = SQPStatus.MAX_ITER
-    qp_its = 0
-    best = (x.copy(), ev)
-    k = 0
-    eps_s = 1e-12
-    stall = 0
+    return _Solver(evaluate, x0, lo, hi, options).run()
 
-    def over() -> bool:
-        return options.deadline is not None and time.perf_counter() > options.deadline
 
-    def kkt_converged(e: Evaluation) -> bool:
+class _Solver:
+    """State of one ``sqp`` run; one method per step of an iteration: Hessian
+    (``hessian``), QP step (``qp_step``), penalty update and infeasible-basin stop
+    (``update_penalty``), line search on the merit (``line_search``), quasi-Newton
+    update (``update_hessian_model``)."""
+
+    def __init__(self, evaluate, x0, lo, hi, options: SQPOptions):
+        self.t0 = time.perf_counter()
+        self.evaluate, self.o = evaluate, options
+        self.lo, self.hi = np.asarray(lo, float), np.asarray(hi, float)
+        self.x = np.clip(np.asarray(x0, float).copy(), self.lo, self.hi)
+        if not np.all(np.isfinite(self.x)):
+            raise ValueError("initial guess contains NaN")
+        self.n = n = self.x.size
+        self.ev = ev = evaluate(self.x, True)
+        self.ne = ne = 0 if ev.c_eq is None else ev.c_eq.size
+        self.ni = ni = 0 if ev.c_in is None else ev.c_in.size
+        self.nu = options.nu0                 # l1 penalty weight of the merit and the elastic QP
+        self.B = np.eye(n)                    # damped BFGS matrix (BFGS)
+        self.A2 = np.zeros((n, n))            # structured second-order term (STRUCTURED)
+        self.full_prev = False                # last step was a full step (use A2 only then)
+        self.consistent = ne == 0             # last QP needed no slacks (EXACT: second-order term on)
+        self.lam_eq, self.lam_in = np.zeros(ne), np.zeros(ni)
+        self.qp_its = 0
+        self.k = 0
+        self.stall = 0                        # iterations in the infeasible basin (update_penalty)
+
+    # ------------------------------------------------------------ small helpers
+    def over(self) -> bool:
+        return self.o.deadline is not None and time.perf_counter() > self.o.deadline
+
+    def merit(self, e: Evaluation) -> float:
+        return e.f + self.nu * _viol(e)[0]
+
+    def kkt_converged(self, e: Evaluation) -> bool:
         """Stationarity of the Lagrangian projected on the box (a variable at a bound may
         keep the gradient component pushing into it), feasibility, complementarity."""
-        if _viol(e)[1] > options.ctol:
+        o, x = self.o, self.x
+        if _viol(e)[1] > o.ctol:
             return False
         gl = e.grad.copy()
-        if ne:
-            gl += e.J_eq.T @ lam_eq
-        if ni:
-            gl += e.J_in.T @ lam_in
-            if np.max(np.abs(lam_in * e.c_in), initial=0.0) > options.tol or np.min(lam_in, initial=0.0) < 0:
+        if self.ne:
+            gl += e.J_eq.T @ self.lam_eq
+        if self.ni:
+            gl += e.J_in.T @ self.lam_in
+            if np.max(np.abs(self.lam_in * e.c_in), initial=0.0) > o.tol or np.min(self.lam_in, initial=0.0) < 0:
                 return False
-        gl = np.where(x <= lo, np.minimum(gl, 0.0), np.where(x >= hi, np.maximum(gl, 0.0), gl))
-        return float(np.max(np.abs(gl), initial=0.0)) <= options.tol * (1.0 + float(np.max(np.abs(e.grad))))
+        gl = np.where(x <= self.lo, np.minimum(gl, 0.0), np.where(x >= self.hi, np.maximum(gl, 0.0), gl))
+        return float(np.max(np.abs(gl), initial=0.0)) <= o.tol * (1.0 + float(np.max(np.abs(e.grad))))
 
-    def merit(e: Evaluation) -> float:
-        return e.f + nu * _viol(e)[0]
-
-    def qp_step(e: Evaluation, H: np.ndarray, ceq_rhs: np.ndarray | None, p_start: np.ndarray | None = None,
-                rho: float = 0.0):
-        # H may contain rho C^T C (_convexify_aug); the matching gradient shift rho C^T c
-        # makes the added term rho/2 |C p + c|^2 = rho/2 |s+ - s-|^2, zero without slacks
-        # variables [p (n), s+ (ne), s- (ne)]
-        m = n + 2 * ne
-        Hq = np.zeros((m, m))
-        Hq[:n, :n] = H
-        Hq[n:, n:] = eps_s * np.eye(2 * ne)
-        c = e.c_eq if ceq_rhs is None else ceq_rhs
-        gq = np.concatenate([e.grad + rho * (e.J_eq.T @ c) if rho else e.grad, np.full(2 * ne, nu)])
-        Aeq = np.hstack([e.J_eq, -np.eye(ne), np.eye(ne)]) if ne else None
-        lo_q = np.concatenate([lo - x, np.zeros(2 * ne)])
-        hi_q = np.concatenate([hi - x, np.full(2 * ne, np.inf)])
-        p0 = np.zeros(n) if p_start is None else p_start.copy()
-        if ne:
-            # start at the least-norm correction of the linearised constraint on the
-            # variables off their bounds, so that few slacks start positive (the
-            # second-order correction starts from the step it corrects: its bounds
-            # are already the right working set). Before the first consistent QP (at
-            # the start and while the slacks are active, the linearisation inconsistent
-            # in the box) start at p = 0 instead: the least-norm point then only moves
-            # many variables onto bounds that the QP releases again one by one
-            # (B_ii: 512 -> ~310 active-set iterations, A_iii 189 -> ~80)
-            xs = x + p0
-            free = (xs > lo) & (xs < hi)
-            if free.any() and consistent:
-                p0[free] += _least_norm(e.J_eq[:, free], -(c + e.J_eq @ p0))
-                p0 = np.clip(p0, lo - x, hi - x)
-            rho = c + e.J_eq @ p0
-            rho[np.abs(rho) < 1e-14 * (1.0 + np.abs(c))] = 0.0
-            z0 = np.concatenate([p0, np.maximum(rho, 0.0), np.maximum(-rho, 0.0)])
-        else:
-            z0 = p0
-        Ain = np.hstack([e.J_in, np.zeros((ni, 2 * ne))]) if ni else None
-        res = solve_qp(Hq, gq, Aeq, -c if ne else None, Ain, -e.c_in if ni else None, lo_q, hi_q, x0=z0,
-                       max_iter=options.qp_max_iter, check=False)
-        return res
-
-    while k < options.max_iter:
-        if over():
-            status = SQPStatus.DEADLINE
-            break
-        k += 1
-        if k > 1 and consistent and kkt_converged(ev):
-            # first-order optimality at x with the last QP's multipliers (O(|p|^2) after a
-            # full Newton step): the confirming QP (and the Hessian for it) is not needed
-            status = SQPStatus.CONVERGED
-            k -= 1
-            break
-        rho = 0.0
-        if options.hessian is HessianKind.BFGS:
-            H = B
-        else:
-            H = 2.0 * ev.Jr.T @ ev.Jr
-            dmax = 1.0 + np.max(np.abs(np.diag(H)))
-            if options.hessian is HessianKind.EXACT and ev.hess2 is not None and consistent and full_prev:
-                # exact term only in the local phase: the linearised constraints consistent
-                # (in the elastic phase the multipliers are the penalty nu, not estimates,
-                # and the indefinite term only adds QP work, B_ii) and the last step full.
-                # If no moderate rho C^T C makes it convex (_convexify_aug), this iteration
-                # stays Gauss-Newton (eigenvalue clipping would cost Newton's convergence).
-                Ha, rho = _convexify_aug(H + ev.hess2(lam_eq, lam_in), ev.J_eq if ne else None,
-                                         (x <= lo) | (x >= hi))
-                if Ha is not None:
-                    H = Ha
-                else:
-                    rho = 0.0
-            elif options.hessian in (HessianKind.STRUCTURED, HessianKind.EXACT) and full_prev:
-                # H = 2 Jr^T Jr + A, A ~ 2 sum r_i nabla^2 r_i + sum lam_j nabla^2 c_j
-                # (secant model, may be indefinite), convexified by eigenvalue clipping.
-                H = _convexify(H, A2, options.eig_floor)
-            H[np.diag_indices(n)] += options.mu * dmax
-        q = qp_step(ev, H, None, rho=rho)
-        qp_its += q.iterations
-        p = q.x[:n]
-        s = q.x[n:n + ne] + q.x[n + ne:] if ne else np.zeros(0)
-        lam_eq = q.lam_eq if ne else lam_eq
-        consistent = not ne or float(np.sum(s)) <= options.ctol
-        lam_in = q.lam_in if ni else lam_in
-        v1, vm = _viol(ev)
-        pn = float(np.max(np.abs(p), initial=0.0))
-        if pn <= options.tol:
-            if vm > options.ctol and (not ne or float(np.sum(s)) <= options.ctol):
-                # consistent linearisation, negligible step, residual just above ctol (a
-                # quadratically converging step): take the step instead of stopping short
-                xt = np.clip(x + p, lo, hi)
-                et = evaluate(xt, False)
-                if np.isfinite(et.f) and _viol(et)[1] < vm:
-                    x, ev = xt, et
-                    best = (x.copy(), ev)
-                    vm = _viol(ev)[1]
-            status = SQPStatus.CONVERGED if vm <= options.ctol else SQPStatus.INFEASIBLE
-            break
-        if q.status is QPStatus.INFEASIBLE:       # only the hard inequalities can do this
-            status = SQPStatus.INFEASIBLE
-            break
-        # penalty update: nu >= 2 |multipliers| when the QP slacks are inactive
-        lmax = max(np.max(np.abs(lam_eq), initial=0.0), np.max(np.abs(lam_in), initial=0.0))
-        if lmax >= 0.99 * nu and np.sum(s) > options.ctol and nu < options.nu_max:
-            nu *= 10.0                             # slacks active: push harder on feasibility
-        else:
-            nu = max(nu, 2.0 * lmax)
-        # infeasible basin: the linearisation stays inconsistent in the box (slacks
-        # active) although nu is past nu_max. Doubling nu further only ill-conditions
-        # the QP (B_ii: 10+ more iterations, ~100 ms, ending at the same infeasible
-        # stationary point); stop and let the caller restart (MPCProblem.solve).
-        if nu > options.nu_max and np.sum(s) > options.ctol:
-            stall += 1
-            if stall > options.nu_stall:
+    # ------------------------------------------------------------ the iteration
+    def run(self) -> SQPResult:
+        o, n, ne = self.o, self.n, self.ne
+        status = SQPStatus.MAX_ITER
+        while self.k < o.max_iter:
+            if self.over():
+                status = SQPStatus.DEADLINE
+                break
+            self.k += 1
+            if self.k > 1 and self.consistent and self.kkt_converged(self.ev):
+                # first-order optimality at x with the last QP's multipliers (O(|p|^2) after a
+                # full Newton step): the confirming QP (and the Hessian for it) is not needed
+                status = SQPStatus.CONVERGED
+                self.k -= 1
+                break
+            H, rho_aug = self.hessian()
+            q = self.qp_step(self.ev, H, None, rho_aug=rho_aug)
+            self.qp_its += q.iterations
+            p = q.x[:n]
+            s = q.x[n:n + ne] + q.x[n + ne:] if ne else np.zeros(0)   # |elastic slacks|
+            self.lam_eq = q.lam_eq if ne else self.lam_eq
+            self.consistent = not ne or float(np.sum(s)) <= o.ctol
+            self.lam_in = q.lam_in if self.ni else self.lam_in
+            if float(np.max(np.abs(p), initial=0.0)) <= o.tol:
+                status = self.finish_negligible_step(p)
+                break
+            if q.status is QPStatus.INFEASIBLE:       # only the hard inequalities can do this
                 status = SQPStatus.INFEASIBLE
                 break
-        else:
-            stall = 0
-        phi0 = merit(ev)
-        dv_in = float(np.sum(np.maximum(ev.c_in, 0.0))) if ni else 0.0
-        D = float(ev.grad @ p) - nu * (v1 - dv_in - float(np.sum(s))) - nu * dv_in
-        if -D <= options.ftol * (1.0 + abs(phi0)) and vm <= options.ctol:
-            status = SQPStatus.CONVERGED           # predicted merit decrease negligible
-            break
-        D = min(D, -1e-16)
-        a, accepted, ev_new, x_new = 1.0, False, None, None
-        # first step, elastic (slacks active): nu is still nu0-ish, a penalty rather than a
-        # multiplier estimate, and the merit can accept a step that the linearisation of c
-        # badly mispredicts (B_ii_guess: the attitude constraint sin(theta_r - theta) near
-        # its turning point; theta overshoots into the theta ~ 0 basin where the terminal
-        # y-velocity is unreachable, 22 iterations and 3 restarts); the ratio test
-        # _lin_ratio halves such a step as well (B_ii_guess: 6 iterations, no restart)
-        ratio_test = ne > 0 and options.lin_ratio > 0 and k == 1 and float(np.sum(s)) > options.ctol
-        Cp = ev.J_eq @ p if ratio_test else None
-        for bt in range(options.max_backtracks):
-            if over():
+            if self.update_penalty(s):
+                status = SQPStatus.INFEASIBLE
                 break
-            xt = np.clip(x + a * p, lo, hi)
-            et = evaluate(xt, False)               # derivatives only once accepted (below)
-            if np.isfinite(et.f) and merit(et) <= phi0 + 1e-4 * a * D:
-                if ratio_test and _lin_ratio(ev.c_eq, ev.c_eq + a * Cp, et.c_eq) < options.lin_ratio:
-                    a *= 0.5
-                    continue
-                accepted, x_new, ev_new = True, xt, None
+            phi0, D = self.merit(self.ev), self.merit_derivative(p, s)
+            if -D <= o.ftol * (1.0 + abs(phi0)) and _viol(self.ev)[1] <= o.ctol:
+                status = SQPStatus.CONVERGED           # predicted merit decrease negligible
                 break
-            if bt == 0 and ne and et.c_eq is not None and np.isfinite(et.f):
-                # second-order correction: re-solve with c <- c(x + p) - C p
-                qs = qp_step(ev, H, et.c_eq - ev.J_eq @ p, p_start=p, rho=rho)
-                qp_its += qs.iterations
-                xs = np.clip(x + qs.x[:n], lo, hi)
-                es = evaluate(xs, False)
-                if np.isfinite(es.f) and merit(es) <= phi0 + 1e-4 * D:
-                    accepted, x_new, ev_new = True, xs, None
-                    break
-            a *= 0.5
-        if not accepted:
-            status = SQPStatus.DEADLINE if over() else SQPStatus.LINE_SEARCH_FAILED
-            break
-        # STRUCTURED: the secant term is trusted only after a full step (a local
-        # regime); after a backtracked step the next iteration is plain Gauss-Newton.
-        full_prev = a == 1.0
-        if ev_new is None:
-            ev_new = evaluate(x_new, True)
-        if abs(merit(ev_new) - phi0) <= 1e-15 * (1.0 + abs(phi0)) and _viol(ev_new)[1] <= options.ctol:
-            x, ev = x_new, ev_new
-            best = (x.copy(), ev)
-            status = SQPStatus.CONVERGED
-            break
-        if ev_new.r is not None and (options.hessian is HessianKind.STRUCTURED or (
-                options.hessian is HessianKind.EXACT and ev_new.hess2 is None)):
+            step = self.line_search(p, s, H, rho_aug, phi0, min(D, -1e-16))
+            if step is None:
+                status = SQPStatus.DEADLINE if self.over() else SQPStatus.LINE_SEARCH_FAILED
+                break
+            a, x_new = step
+            # STRUCTURED: the secant term is trusted only after a full step (a local
+            # regime); after a backtracked step the next iteration is plain Gauss-Newton.
+            self.full_prev = a == 1.0
+            ev_new = self.evaluate(x_new, True)        # derivatives only at the accepted point
+            if abs(self.merit(ev_new) - phi0) <= 1e-15 * (1.0 + abs(phi0)) and _viol(ev_new)[1] <= o.ctol:
+                self.x, self.ev = x_new, ev_new
+                status = SQPStatus.CONVERGED
+                break
+            self.update_hessian_model(x_new, ev_new)
+            self.x, self.ev = x_new, ev_new
+        # the iterate is the best seen: every accepted step lowered the merit
+        return SQPResult(np.clip(self.x, self.lo, self.hi), status, float(self.ev.f), _viol(self.ev)[1], self.k,
+                         self.lam_eq, self.lam_in, time.perf_counter() - self.t0, self.qp_its)
+
+    def finish_negligible_step(self, p: np.ndarray) -> SQPStatus:
+        """|p| <= tol: CONVERGED if feasible, else INFEASIBLE (stationary point of the
+        infeasibility). A consistent linearisation with the residual just above ctol (a
+        quadratically converging step) takes the step instead of stopping short."""
+        o = self.o
+        vm = _viol(self.ev)[1]
+        if vm > o.ctol and self.consistent:
+            xt = np.clip(self.x + p, self.lo, self.hi)
+            et = self.evaluate(xt, False)
+            if np.isfinite(et.f) and _viol(et)[1] < vm:
+                self.x, self.ev = xt, et
+                vm = _viol(et)[1]
+        return SQPStatus.CONVERGED if vm <= o.ctol else SQPStatus.INFEASIBLE
+
+    # ------------------------------------------------------------ Hessian
+    def hessian(self) -> tuple[np.ndarray, float]:
+        """(H, rho_aug): the QP Hessian of this iteration and the weight rho_aug of the
+        augmented term rho_aug C^T C it contains (0 unless _convexify_aug added one)."""
+        o, ev = self.o, self.ev
+        if o.hessian is HessianKind.BFGS:
+            return self.B, 0.0
+        rho_aug = 0.0
+        H = 2.0 * ev.Jr.T @ ev.Jr
+        dmax = 1.0 + np.max(np.abs(np.diag(H)))
+        if o.hessian is HessianKind.EXACT and ev.hess2 is not None and self.consistent and self.full_prev:
+            # exact term only in the local phase: the linearised constraints consistent
+            # (in the elastic phase the multipliers are the penalty nu, not estimates,
+            # and the indefinite term only adds QP work, B_ii) and the last step full.
+            # If no moderate rho C^T C makes it convex (_convexify_aug), this iteration
+            # stays Gauss-Newton (eigenvalue clipping would cost Newton's convergence).
+            Ha, rho_aug = _convexify_aug(H + ev.hess2(self.lam_eq, self.lam_in), ev.J_eq if self.ne else None,
+                                         (self.x <= self.lo) | (self.x >= self.hi))
+            if Ha is not None:
+                H = Ha
+            else:
+                rho_aug = 0.0
+        elif o.hessian in (HessianKind.STRUCTURED, HessianKind.EXACT) and self.full_prev:
+            # H = 2 Jr^T Jr + A, A ~ 2 sum r_i nabla^2 r_i + sum lam_j nabla^2 c_j
+            # (secant model, may be indefinite), convexified by eigenvalue clipping.
+            H = _convexify(H, self.A2, o.eig_floor)
+        H[np.diag_indices(self.n)] += o.mu * dmax
+        return H, rho_aug
+
+    def update_hessian_model(self, x_new: np.ndarray, ev_new: Evaluation) -> None:
+        """Quasi-Newton update after an accepted step x -> x_new: SR1 on the secant
+        term A2 (STRUCTURED, and EXACT without hess2), damped BFGS on B (BFGS)."""
+        o, x, ev, ne, ni = self.o, self.x, self.ev, self.ne, self.ni
+        if ev_new.r is not None and (o.hessian is HessianKind.STRUCTURED or (
+                o.hessian is HessianKind.EXACT and ev_new.hess2 is None)):
             # Secant pair of the non-Gauss-Newton part (Dennis-Gay-Welsch):
             #   y# = 2 (Jr+ - Jr)^T r+ + (C+ - C)^T lam_eq + (G+ - G)^T lam_in ~ A s
             # SR1 update  A += (y# - A s)(y# - A s)^T / ((y# - A s)^T s), skipped when
@@ -436,28 +387,126 @@ def sqp(evaluate: Callable[[np.ndarray, bool], Evaluation], x0: np.ndarray, lo: 
             sv = x_new - x
             yv = 2.0 * (ev_new.Jr - ev.Jr).T @ ev_new.r
             if ne:
-                yv = yv + (ev_new.J_eq - ev.J_eq).T @ lam_eq
+                yv = yv + (ev_new.J_eq - ev.J_eq).T @ self.lam_eq
             if ni:
-                yv = yv + (ev_new.J_in - ev.J_in).T @ lam_in
-            rv = yv - A2 @ sv
+                yv = yv + (ev_new.J_in - ev.J_in).T @ self.lam_in
+            rv = yv - self.A2 @ sv
             den = float(rv @ sv)
             if abs(den) > 1e-8 * float(np.linalg.norm(sv) * np.linalg.norm(rv)) and abs(den) > 1e-300:
-                A2 = A2 + np.outer(rv, rv) / den
-        if options.hessian is HessianKind.BFGS:
+                self.A2 = self.A2 + np.outer(rv, rv) / den
+        if o.hessian is HessianKind.BFGS:
+            lam_eq, lam_in = self.lam_eq, self.lam_in
             gl0 = ev.grad + (ev.J_eq.T @ lam_eq if ne else 0) + (ev.J_in.T @ lam_in if ni else 0)
             gl1 = ev_new.grad + (ev_new.J_eq.T @ lam_eq if ne else 0) + (ev_new.J_in.T @ lam_in if ni else 0)
             sv, yv = x_new - x, gl1 - gl0
+            B = self.B
             Bs = B @ sv
             sBs, sy = float(sv @ Bs), float(sv @ yv)
             if sBs > 1e-300:
                 th = 1.0 if sy >= 0.2 * sBs else 0.8 * sBs / (sBs - sy)
                 r = th * yv + (1 - th) * Bs
-                B = B - np.outer(Bs, Bs) / sBs + np.outer(r, r) / float(sv @ r)
-        x, ev = x_new, ev_new
-        best = (x.copy(), ev)
-    x, ev = best
-    v1, vm = _viol(ev)
-    if status is SQPStatus.MAX_ITER and vm > options.ctol:
-        status = SQPStatus.MAX_ITER
-    return SQPResult(np.clip(x, lo, hi), status, float(ev.f), vm, k, lam_eq, lam_in,
-                     time.perf_counter() - t0, qp_its)
+                self.B = B - np.outer(Bs, Bs) / sBs + np.outer(r, r) / float(sv @ r)
+
+    # ------------------------------------------------------------ QP step
+    def qp_step(self, e: Evaluation, H: np.ndarray, ceq_rhs: np.ndarray | None, p_start: np.ndarray | None = None,
+                rho_aug: float = 0.0):
+        """Solve the elastic QP of the module docstring at x (``ceq_rhs`` replaces c, the
+        second-order correction; ``p_start`` its start)."""
+        # H may contain rho_aug C^T C (_convexify_aug); the matching gradient shift
+        # rho_aug C^T c makes the added term rho_aug/2 |C p + c|^2 = rho_aug/2 |s+ - s-|^2,
+        # zero without slacks. Variables [p (n), s+ (ne), s- (ne)].
+        n, ne, ni, x = self.n, self.ne, self.ni, self.x
+        m = n + 2 * ne
+        Hq = np.zeros((m, m))
+        Hq[:n, :n] = H
+        Hq[n:, n:] = _EPS_SLACK * np.eye(2 * ne)
+        c = e.c_eq if ceq_rhs is None else ceq_rhs
+        gq = np.concatenate([e.grad + rho_aug * (e.J_eq.T @ c) if rho_aug else e.grad, np.full(2 * ne, self.nu)])
+        Aeq = np.hstack([e.J_eq, -np.eye(ne), np.eye(ne)]) if ne else None
+        lo_q = np.concatenate([self.lo - x, np.zeros(2 * ne)])
+        hi_q = np.concatenate([self.hi - x, np.full(2 * ne, np.inf)])
+        p0 = np.zeros(n) if p_start is None else p_start.copy()
+        z0 = self.elastic_start(e, c, p0) if ne else p0
+        Ain = np.hstack([e.J_in, np.zeros((ni, 2 * ne))]) if ni else None
+        return solve_qp(Hq, gq, Aeq, -c if ne else None, Ain, -e.c_in if ni else None, lo_q, hi_q, x0=z0,
+                        max_iter=self.o.qp_max_iter, check=False)
+
+    def elastic_start(self, e: Evaluation, c: np.ndarray, p0: np.ndarray) -> np.ndarray:
+        """Start [p0, s+, s-] of the elastic QP (feasible: the slacks take the residual)."""
+        # start at the least-norm correction of the linearised constraint on the
+        # variables off their bounds, so that few slacks start positive (the
+        # second-order correction starts from the step it corrects: its bounds
+        # are already the right working set). Before the first consistent QP (at
+        # the start and while the slacks are active, the linearisation inconsistent
+        # in the box) start at p = 0 instead: the least-norm point then only moves
+        # many variables onto bounds that the QP releases again one by one
+        # (B_ii: 512 -> ~310 active-set iterations, A_iii 189 -> ~80)
+        x = self.x
+        xs = x + p0
+        free = (xs > self.lo) & (xs < self.hi)
+        if free.any() and self.consistent:
+            p0[free] += _least_norm(e.J_eq[:, free], -(c + e.J_eq @ p0))
+            p0 = np.clip(p0, self.lo - x, self.hi - x)
+        res = c + e.J_eq @ p0                          # linearised residual at p0
+        res[np.abs(res) < 1e-14 * (1.0 + np.abs(c))] = 0.0
+        return np.concatenate([p0, np.maximum(res, 0.0), np.maximum(-res, 0.0)])
+
+    # ------------------------------------------------------------ penalty, merit, line search
+    def update_penalty(self, s: np.ndarray) -> bool:
+        """nu >= 2 |multipliers| when the QP slacks s are inactive, x10 while they are active.
+        Returns True to stop (INFEASIBLE) in an infeasible basin: the linearisation stays
+        inconsistent in the box (slacks active) although nu is past nu_max; doubling nu
+        further only ill-conditions the QP (B_ii: 10+ more iterations, ~100 ms, ending at
+        the same infeasible stationary point), so the caller restarts (MPCProblem.solve)."""
+        o = self.o
+        lmax = max(np.max(np.abs(self.lam_eq), initial=0.0), np.max(np.abs(self.lam_in), initial=0.0))
+        if lmax >= 0.99 * self.nu and np.sum(s) > o.ctol and self.nu < o.nu_max:
+            self.nu *= 10.0                        # slacks active: push harder on feasibility
+        else:
+            self.nu = max(self.nu, 2.0 * lmax)
+        if self.nu > o.nu_max and np.sum(s) > o.ctol:
+            self.stall += 1
+            return self.stall > o.nu_stall
+        self.stall = 0
+        return False
+
+    def merit_derivative(self, p: np.ndarray, s: np.ndarray) -> float:
+        """Model derivative D = grad f^T p - nu (|c|_1 - |s|_1) - nu |d+|_1 of the merit along p."""
+        ev, nu = self.ev, self.nu
+        v1 = _viol(ev)[0]
+        dv_in = float(np.sum(np.maximum(ev.c_in, 0.0))) if self.ni else 0.0
+        return float(ev.grad @ p) - nu * (v1 - dv_in - float(np.sum(s))) - nu * dv_in
+
+    def line_search(self, p, s, H, rho_aug, phi0, D) -> tuple[float, np.ndarray] | None:
+        """Armijo backtracking on the merit with one second-order correction after a
+        rejected full step; (step length, accepted point) or None."""
+        o, ev, x, ne = self.o, self.ev, self.x, self.ne
+        a = 1.0
+        # first step, elastic (slacks active): nu is still nu0-ish, a penalty rather than a
+        # multiplier estimate, and the merit can accept a step that the linearisation of c
+        # badly mispredicts (B_ii_guess: the attitude constraint sin(theta_r - theta) near
+        # its turning point; theta overshoots into the theta ~ 0 basin where the terminal
+        # y-velocity is unreachable, 22 iterations and 3 restarts); the ratio test
+        # _lin_ratio halves such a step as well (B_ii_guess: 6 iterations, no restart)
+        ratio_test = ne > 0 and o.lin_ratio > 0 and self.k == 1 and float(np.sum(s)) > o.ctol
+        Cp = ev.J_eq @ p if ratio_test else None
+        for bt in range(o.max_backtracks):
+            if self.over():
+                break
+            xt = np.clip(x + a * p, self.lo, self.hi)
+            et = self.evaluate(xt, False)              # derivatives only once accepted
+            if np.isfinite(et.f) and self.merit(et) <= phi0 + 1e-4 * a * D:
+                if ratio_test and _lin_ratio(ev.c_eq, ev.c_eq + a * Cp, et.c_eq) < o.lin_ratio:
+                    a *= 0.5
+                    continue
+                return a, xt
+            if bt == 0 and ne and et.c_eq is not None and np.isfinite(et.f):
+                # second-order correction: re-solve with c <- c(x + p) - C p
+                qs = self.qp_step(ev, H, et.c_eq - ev.J_eq @ p, p_start=p, rho_aug=rho_aug)
+                self.qp_its += qs.iterations
+                xs = np.clip(x + qs.x[:self.n], self.lo, self.hi)
+                es = self.evaluate(xs, False)
+                if np.isfinite(es.f) and self.merit(es) <= phi0 + 1e-4 * D:
+                    return a, xs
+            a *= 0.5
+        return None
