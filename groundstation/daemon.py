@@ -230,7 +230,7 @@ class DaemonProcess:
         return cb
 
     def subscribe(self):
-        from sim_plant.process import KEY_CLOCK, KEY_SYNC
+        from protocol.bus import KEY_CLOCK, KEY_SYNC
 
         z = self.z
         self.subs = [z.declare_subscriber(KEY_SYNC.format(who="relay"), self._enqueue("phase")),
@@ -272,7 +272,7 @@ class DaemonProcess:
 
     def phase(self, k: int) -> None:
         """Handle everything the relay delivered at phase k, then report done."""
-        from sim_plant.process import KEY_SYNC
+        from protocol.bus import KEY_SYNC
 
         gs, T = self.gs, self.T
         t_phase = k * T
@@ -342,7 +342,7 @@ class DaemonProcess:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from groundstation.cli import _ids
+    from sim_plant.vehicle import parse_thruster_ids as _ids
 
     p.add_argument("--vehicle", default="6dof")
     p.add_argument("--target", type=lambda s: [float(x) for x in s.split(",")], default=None,
@@ -368,10 +368,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run_from_args(a) -> int:
-    from groundstation.maneuvers import maneuver
+    from protocol.bus import KEY_ALIVE, open_zenoh
     from protocol.logs import TlogWriter
     from protocol.mavlink import MavlinkEndpoint, SigningConfig, load_key_file
-    from sim_plant.process import KEY_ALIVE, open_zenoh
+    from sim_plant.maneuvers import maneuver
 
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     v = load_vehicle(a.vehicle)

@@ -30,7 +30,8 @@ $(GEN)/STAMP: $(ROOT)/protocol/tfr.xml $(ROOT)/protocol/tfr.dbc
 	cd $(ROOT) && $(abspath $(PYTHON)) -m protocol.codegen
 
 $(BUILD)/gen/vehicle_gen.c: tools/gen_vehicle.py $(wildcard $(ROOT)/sim_plant/vehicles/*.toml) \
-                            $(ROOT)/sim_plant/vehicle.py $(ROOT)/satellite_fw/emulated/estimator.py
+                            $(ROOT)/sim_plant/vehicle.py $(ROOT)/satellite_fw/gnc/estimator.py \
+                            $(ROOT)/satellite_fw/gnc/pd.py
 	$(PYTHON) tools/gen_vehicle.py $@
 
 $(BUILD)/%.o: src/%.c $(GEN)/STAMP | $(BUILD)/gen/vehicle_gen.c

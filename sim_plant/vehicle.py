@@ -28,6 +28,18 @@ VEHICLE_DIR = Path(__file__).parent / "vehicles"
 VEHICLE_FILES = {"6dof": "sphere_6dof.toml", "3dof": "sphere_3dof.toml"}
 
 
+def parse_thruster_ids(text: str) -> tuple[int, ...]:
+    """Comma-separated 1-based thruster ids ("9", "3,9") as a tuple; an argparse ``type``.
+
+    Raises ``argparse.ArgumentTypeError`` naming the bad text (range checks are the vehicle's)."""
+    import argparse
+
+    try:
+        return tuple(int(s) for s in text.split(",") if s.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--failed takes comma-separated thruster ids, got {text!r}") from None
+
+
 @dataclass(frozen=True)
 class SensorNoise:
     """1-sigma sensor noise of the metrology (SPEC sect. 3)."""

@@ -25,7 +25,7 @@ def _hil_processes_reaped(request):
     if not request.node.path.name.startswith(("test_hil_", "test_firmware_")):
         yield
         return
-    from groundstation.hil import orchestrator
+    from testbed.hil import orchestrator
 
     before = len(orchestrator.STARTED)
     yield

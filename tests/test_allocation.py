@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from scipy.optimize import lsq_linear
 
-from groundstation.control.active_set import QPStatus, solve_bounded_lsq
-from groundstation.control.allocation import (
+from satellite_fw.gnc.active_set import QPStatus, solve_bounded_lsq
+from satellite_fw.gnc.allocation import (
     ALLOCATORS,
     TUNED_WEIGHTS_6DOF,
     ActiveSetAllocator,

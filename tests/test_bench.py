@@ -1,6 +1,6 @@
 """bench mpc: solvers of one instance are timed in interleaved rounds."""
 
-from groundstation.bench import _interleaved
+from testbed.bench import _interleaved
 
 
 def test_interleaved_rounds_alternate_solvers_and_count_repeats():

@@ -4,7 +4,8 @@ import json
 
 import pytest
 
-from groundstation.campaign.plan import (
+from sim_plant.vehicle import load_vehicle
+from testbed.campaign.plan import (
     CampaignSettings,
     build_plan,
     class_of,
@@ -13,12 +14,11 @@ from groundstation.campaign.plan import (
     parse_maneuvers,
     parse_sizes,
 )
-from groundstation.campaign.report import write_report
-from groundstation.campaign.store import check_settings
-from groundstation.campaign.summary import coverage
-from groundstation.cli import main
-from groundstation.control.coverage import failure_classes
-from sim_plant.vehicle import load_vehicle
+from testbed.campaign.report import write_report
+from testbed.campaign.store import check_settings
+from testbed.campaign.summary import coverage
+from testbed.cli import main
+from testbed.coverage import failure_classes
 
 
 @pytest.mark.parametrize(("size", "n_combos", "n_classes"), [(1, 12, 1), (2, 66, 7), (3, 220, 21)])
@@ -130,9 +130,9 @@ def test_coverage_restricted_to_sizes_and_maneuvers(hand_written):
 def test_settling_diagnostics_tell_never_from_not_held():
     import numpy as np
 
-    from groundstation.campaign.report import why_lines
-    from groundstation.campaign.settling import settling
     from sim_plant.dynamics import rest_state
+    from testbed.campaign.report import why_lines
+    from testbed.campaign.settling import settling
 
     ref = rest_state(6, [0.3, 0.3, 0.3])
     t = np.arange(101.0)

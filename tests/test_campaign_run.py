@@ -9,11 +9,11 @@ import time
 
 import pytest
 
-from groundstation import sim
-from groundstation.campaign.plan import CampaignSettings, build_plan
-from groundstation.campaign.runner import run_campaign
-from groundstation.campaign.store import load_records
-from groundstation.cli import main
+from testbed import sim
+from testbed.campaign.plan import CampaignSettings, build_plan
+from testbed.campaign.runner import run_campaign
+from testbed.campaign.store import load_records
+from testbed.cli import main
 
 MANS = ("representative", "reverse")
 
@@ -66,7 +66,7 @@ def test_a_crashed_run_is_recorded_and_the_campaign_goes_on(tmp_path, boom_contr
 
 
 def test_ctrl_c_stops_cleanly_and_keeps_what_is_done(tmp_path):
-    argv = [sys.executable, "-m", "groundstation.cli", "campaign", "--controller", "pd-mix", "--sizes", "2,3",
+    argv = [sys.executable, "-m", "testbed.cli", "campaign", "--controller", "pd-mix", "--sizes", "2,3",
             "--duration", "100", "--jobs", "2", "--out", str(tmp_path), "--json"]
     p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:

@@ -126,7 +126,7 @@ def test_extended_6dof_table():
 
 # ------------------------------------------------------------------------- CLI
 def _run(argv):
-    from groundstation.cli import main
+    from testbed.cli import main
 
     return main(argv)
 

@@ -25,10 +25,10 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from groundstation.hil import orchestrator
-from groundstation.hil import scenario as scn
-from groundstation.hil.orchestrator import FIRMWARE_BIN, run_hil
-from groundstation.hil.scenario import EventSpec
+from testbed.hil import orchestrator
+from testbed.hil import scenario as scn
+from testbed.hil.orchestrator import FIRMWARE_BIN, run_hil
+from testbed.hil.scenario import EventSpec
 
 pytestmark = pytest.mark.skipif(not os.access(FIRMWARE_BIN, os.X_OK),
                                 reason="C firmware not built: make -C satellite_fw")

@@ -1,7 +1,7 @@
 """Loopback HIL: plant, link relay, emulated satellite and ground MPC as separate processes (lockstep/paced).
 
 Expected values cite their source: the offline loop run in the test (`tfr-hil sim` semantics,
-groundstation.sim.run_sim) for the same scenario and delay, SPEC sect. 5 for "completed".
+testbed.sim.run_sim) for the same scenario and delay, SPEC sect. 5 for "completed".
 Every run writes to tmp_path; tests/conftest.py checks that no child process survives a test.
 """
 
@@ -13,10 +13,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from groundstation.hil import scenario as scn
-from groundstation.hil.orchestrator import HilError, run_hil
-from groundstation.hil.scenario import ClockSpec, EventSpec, FailureSpec
-from groundstation.sim import SimOptions, run_sim
+from testbed.hil import scenario as scn
+from testbed.hil.orchestrator import HilError, run_hil
+from testbed.hil.scenario import ClockSpec, EventSpec, FailureSpec
+from testbed.sim import SimOptions, run_sim
 
 SIX = scn.load(None)  # 6DOF representative, thruster 9 failed, MPC, lockstep
 THREE = replace(SIX, name="3dof-thr5", vehicle="3dof", duration_s=80.0, failures=(FailureSpec(5),))
@@ -137,7 +137,7 @@ def test_failure_injected_over_zenoh_reaches_mpc_within_one_request_cycle(tmp_pa
 
 
 def test_firmware_satellite_gives_a_clear_error_when_not_built(tmp_path, monkeypatch):
-    from groundstation.hil import orchestrator
+    from testbed.hil import orchestrator
 
     monkeypatch.setattr(orchestrator, "FIRMWARE_BIN", tmp_path / "missing" / "tfr_fw")
     with pytest.raises(HilError, match="C firmware"):

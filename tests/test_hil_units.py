@@ -10,15 +10,15 @@ import numpy as np
 import pytest
 
 from groundstation.daemon import GroundStation
-from groundstation.hil import scenario as scn
-from groundstation.maneuvers import maneuver
 from protocol.mavlink import Reject, Rejected
 from protocol.messages import Layout, Schedule, ScheduleRequest, encode_schedule
 from protocol.messages import Vehicle as WV
-from satellite_fw.emulated.estimator import Estimator
 from satellite_fw.emulated.loop import Sample, SatelliteConfig, SatelliteLoop
+from satellite_fw.gnc.estimator import Estimator
 from sim_plant.dynamics import rest_state
+from sim_plant.maneuvers import maneuver
 from sim_plant.vehicle import load_vehicle
+from testbed.hil import scenario as scn
 
 V6 = load_vehicle("6dof")
 

@@ -1,7 +1,7 @@
 """MPC closed-loop outcomes (issue 5 targets; thesis Table 6.3 and sect. 6.2.2).
 
 Each run is done once per module (fixtures) and asserted on settling
-(SPEC sect. 5, groundstation.metrics), not on internals. The runs use the
+(SPEC sect. 5, testbed.metrics), not on internals. The runs use the
 default ("tuned") MPC variant; the thesis variant's reproduction is tested
 beside the variants themselves.
 """
@@ -9,7 +9,7 @@ beside the variants themselves.
 import numpy as np
 import pytest
 
-from groundstation.sim import SimOptions, run_sim
+from testbed.sim import SimOptions, run_sim
 
 
 def _run(**kw):
@@ -130,10 +130,10 @@ def test_tuned_keeps_near_feasible_best_guess_over_restart():
     import dataclasses
     from types import SimpleNamespace
 
-    from groundstation.maneuvers import maneuver
-    from groundstation.metrics import errors
     from groundstation.mpc.controller import TUNED_FEAS_TOL, make_mpc
+    from sim_plant.maneuvers import maneuver
     from sim_plant.vehicle import load_vehicle
+    from testbed.metrics import errors
 
     x = np.array([3.0360116825153133e-01, 2.9425944712030372e-01, 3.0360959522809244e-01, 2.8929512893489858e-04,
                   8.0532250976172656e-04, 6.1687306522747586e-04, -2.6743983274400945e-02, 1.3474091158247813e-02,

@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from groundstation.bench import REFERENCE, check_reference, instances
 from groundstation.mpc.model import AttitudeError
 from groundstation.mpc.problem import MPCProblem
+from groundstation.mpc.sensitivities import f_fused, f_jacobians, rollout_sens
 from sim_plant.dynamics import f, params_from_vehicle, rk4
-from sim_plant.sensitivities import f_fused, f_jacobians, rollout_sens
 from sim_plant.vehicle import load_vehicle
+from testbed.bench import REFERENCE, check_reference, instances
 
 CASES = [("6dof", 1.0, 4, 5), ("3dof", 1.0, 2, 10)]
 
@@ -318,7 +318,7 @@ def test_3dof_exact_second_order_term_matches_fd(att, windowed):
 @pytest.mark.parametrize("windowed", [False, True], ids=["averaged", "windowed"])
 def test_6dof_exact_second_order_term_matches_fd(windowed):
     """6DOF Model.evaluate(hess=True) (adjoint sweep through the RK4 stages and the
-    renormalisation, sim_plant.sensitivities.weighted_hessian6): against central differences
+    renormalisation, groundstation.mpc.sensitivities.weighted_hessian6): against central differences
     of the analytic error Jacobian (checked against differences of e above)."""
     from groundstation.mpc.problem import Actuation
 

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from groundstation.cli import main
+from testbed.cli import main
 
 CONTROLLERS = ["pd-mix", "pd-pinv", "pd-active-set", "pd-active-set-weighted", "piecewise"]
 

@@ -7,9 +7,9 @@ Each run lasts as long as the thesis figure it reproduces; "completes" is SPEC 5
 import numpy as np
 import pytest
 
-from groundstation.control.pd import PDGains
-from groundstation.metrics import errors
-from groundstation.sim import SimOptions, run_sim
+from satellite_fw.gnc.pd import PDGains
+from testbed.metrics import errors
+from testbed.sim import SimOptions, run_sim
 
 
 def _run(controller, failed, maneuver, duration):
@@ -62,8 +62,8 @@ def test_fig_6_7_weighted_active_set_reverse_does_not_settle():
 
 def test_pd_gains_are_the_thesis_gains():
     """Eqs 4.10-4.14 with the 6.1.1 values: Kp = wn^2 m, Kd = 2 zeta wn m; Kp = 2 wn^2 J, Kd = 2 zeta wn J."""
-    from groundstation.control.allocation import MixingAllocator
-    from groundstation.control.pd import PDController
+    from satellite_fw.gnc.allocation import MixingAllocator
+    from satellite_fw.gnc.pd import PDController
     from sim_plant.dynamics import quat_from_axis_angle, rest_state
     from sim_plant.vehicle import load_vehicle
 
@@ -80,8 +80,8 @@ def test_pd_gains_are_the_thesis_gains():
 
 def test_position_loop_runs_at_half_the_attitude_rate():
     """Multi-rate (6.1.1): the inertial force is resampled every 2 s, the torque every 1 s."""
-    from groundstation.control.allocation import MixingAllocator
-    from groundstation.control.pd import PDController
+    from satellite_fw.gnc.allocation import MixingAllocator
+    from satellite_fw.gnc.pd import PDController
     from sim_plant.dynamics import rest_state
     from sim_plant.vehicle import load_vehicle
 

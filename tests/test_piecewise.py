@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from groundstation.control.coverage import failure_classes, symmetry_permutations
-from groundstation.control.piecewise import LegKind, capability, plan_piecewise
-from groundstation.maneuvers import maneuver
-from groundstation.sim import SimOptions, run_sim
+from satellite_fw.gnc.piecewise import LegKind, capability, plan_piecewise
 from sim_plant.dynamics import quat_from_axis_angle
+from sim_plant.maneuvers import maneuver
 from sim_plant.vehicle import load_vehicle
+from testbed.coverage import failure_classes, symmetry_permutations
+from testbed.sim import SimOptions, run_sim
 
 V6 = load_vehicle("6dof")
 

@@ -9,7 +9,7 @@ the thesis's 100 % / 42.8 % / 4.8 % of Table 6.3).
 
 import json
 
-from groundstation.cli import main
+from testbed.cli import main
 
 
 def test_single_failure_coverage_is_complete(capsys, tmp_path):

@@ -6,8 +6,8 @@ import time
 import numpy as np
 import pytest
 
-from groundstation.bench import instances, rosenbrock
 from groundstation.mpc.sqp import Evaluation, HessianKind, SQPOptions, SQPStatus, sqp
+from testbed.bench import instances, rosenbrock
 
 # Rosenbrock s.t. x1^2 + x2^2 <= 1.5: KKT point on the circle, computed to 1e-12 by
 # solving grad f + 2 lam x = 0, |x|^2 = 1.5 with scipy fsolve (xtol 1e-14), lam = 0.03865.
@@ -71,7 +71,7 @@ def test_deadline_returns_in_bounds_best_guess():
     assert res.U[:, 2].min() >= 0.0                     # thruster 9 (pair 3, negative side) never fires
 
 
-# Best-known optima, shared/reference/mpc-benchmark.md "Best known optima" (CasADi + IPOPT).
+# Best-known optima, docs/mpc-benchmark.md "Best-known optima" (CasADi + IPOPT).
 @pytest.mark.parametrize("name,best", [("B_i", 69.3769), ("B_ii_guess", 411.452), ("A_i", 30.6496),
                                        ("A_ii", 45.0893), ("A_iii", 10.4634)])
 def test_exact_hessian_reaches_the_benchmark_optimum(name, best):

@@ -48,7 +48,7 @@ def test_vehicle_without_opposite_thruster_is_rejected(tmp_path):
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "groundstation.cli", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "testbed.cli", *args], capture_output=True, text=True,
                           cwd=ROOT, timeout=300)
 
 

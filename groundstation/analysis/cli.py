@@ -4,14 +4,13 @@
                                     [--max-degree N] [--attitude-deg A[,B,C]] [--table]
     tfr-hil analyze table [--json | --markdown] [--full] [--no-extended] [--max-degree N]
 
-`groundstation.cli` discovers this module and calls ``add_parser``.
+`testbed.cli` discovers this module and calls ``add_parser``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import sys
 
 import numpy as np
 
@@ -119,15 +118,3 @@ def print_report(rep) -> None:
         con.print(f"  bad brackets not neutralised: {escape(', '.join(s.bad_not_neutralised))}")
     con.print(f"  {s.n_brackets} P. Hall brackets evaluated up to degree {s.decided_degree} "
               f"(limit {s.max_degree}); {rep.wall_time_s:.2f} s")
-
-
-def cli_main(argv: list[str] | None = None) -> int:
-    """Stand-alone entry: ``python -m groundstation.analysis.cli controllability ...``
-    (the same parser and error handling as ``tfr-hil analyze ...``)."""
-    from groundstation.cli import main
-
-    return main(["analyze", *(sys.argv[1:] if argv is None else argv)])
-
-
-if __name__ == "__main__":
-    sys.exit(cli_main())

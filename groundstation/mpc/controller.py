@@ -21,10 +21,10 @@ from dataclasses import astuple, dataclass
 
 import numpy as np
 
-from groundstation.metrics import Tolerances, errors
 from groundstation.mpc.blas import single_thread_blas
 from groundstation.mpc.problem import Actuation, MPCProblem, MPCResult
 from sim_plant.dynamics import f, normalize_attitude, rk4
+from sim_plant.goal import Tolerances, errors
 
 
 @dataclass(frozen=True)
@@ -185,7 +185,7 @@ class MPCController:
     @property
     def predictions(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """(t [s], X_pred) of every solve: the predicted states at the step ends,
-        from the schedule start on (for the Fig. 6-13 overlay in groundstation.plots)."""
+        from the schedule start on (for the Fig. 6-13 overlay in testbed.plots)."""
         pr = self.problem
         out = []
         for r in self.records:
@@ -194,7 +194,7 @@ class MPCController:
         return out
 
     def summary_extra(self) -> dict:
-        """Run-summary fields (groundstation/sim.py): the variant and the model's actuation."""
+        """Run-summary fields (testbed/sim.py): the variant and the model's actuation."""
         return {"mpc_variant": self.variant, "mpc_actuation": self.problem.actuation.value}
 
     def stats(self) -> dict:
@@ -272,7 +272,7 @@ TUNED_WEIGHTS_6DOF = {
 
 
 def make_mpc(vehicle, mask, x_ref, opts) -> MPCController:
-    """CONTROLLERS factory for groundstation/sim.py: the thesis NLP (Table 6.2 /
+    """CONTROLLERS factory for testbed/sim.py: the thesis NLP (Table 6.2 /
     6.5) with the SimOptions delay/prediction/attitude-error switches and the
     variant ``opts.mpc_variant`` (or ``opts.extra["mpc_variant"]``; default
     "tuned"), see ``variant_settings``."""

@@ -4,7 +4,7 @@ terminal constraints and their analytic Jacobians (thesis 4.4, 5.1).
 Decision variables are the scaled pair controls z = U / u_max (U (p, m) row
 major), so the box is [-1, 1] (or [-1, 0] / [0, 1] for a failed side).
 
-    x_{j+1} = RK4^n_sub(x_j, u_j)                (sim_plant.sensitivities.rollout_sens; with
+    x_{j+1} = RK4^n_sub(x_j, u_j)                (groundstation.mpc.sensitivities.rollout_sens; with
                                                   windowed actuation the sub-steps follow
                                                   problem.substep_schedule)
     e_j     = err(x_j, x_ref)                    (6DOF: [dr, dv, vec(q_ref (x) q^-1), dw];
@@ -16,7 +16,7 @@ major), so the box is [-1, 1] (or [-1, 0] / [0, 1] for a failed side).
     c(z)    = T e_p (terminal selection T: all / velocity-only / none)
 
 Second-order term (``Model.evaluate(..., hess=True)``), exact: 3DOF: theta is linear
-in U, so d^2 e_j / dz^2 is cheap (sim_plant.sensitivities.weighted_hessian3 for r, v;
+in U, so d^2 e_j / dz^2 is cheap (groundstation.mpc.sensitivities.weighted_hessian3 for r, v;
 a''(d_j) g_j g_j^T for the attitude error, g_j = d theta_j / dz, d = theta_ref - theta_j,
 a'' = -sin d (sine) or -sin(d/2) / 2 (half angle); 0 for w). 6DOF: e is linear in x,
 so sum_j W_j . d^2 e_j = d^2 sum_j (E^T W_j) . x_j (weighted_hessian6, one adjoint sweep).
@@ -28,8 +28,8 @@ from enum import Enum
 
 import numpy as np
 
+from groundstation.mpc.sensitivities import rollout_sens, weighted_hessian3, weighted_hessian6
 from sim_plant.dynamics import q_error_vec
-from sim_plant.sensitivities import rollout_sens, weighted_hessian3, weighted_hessian6
 
 
 class AttitudeError(Enum):

@@ -29,9 +29,9 @@ import numpy as np
 
 from protocol.mavlink import Reject, dialect
 from protocol.messages import SatMode, ScheduleAck, ScheduleRequest, ScheduleResult, StateEstimate
-from satellite_fw.emulated.estimator import Estimator
-from satellite_fw.emulated.safe_mode import SafeKind, SafeMode
 from satellite_fw.emulated.schedule import ScheduleBuffer, bits_mask, mask_bits, wire_vehicle
+from satellite_fw.gnc.estimator import Estimator
+from satellite_fw.gnc.safe_mode import SafeKind, SafeMode
 from sim_plant.vehicle import Vehicle
 
 _WIRE_TO_RESULT = {Reject.UNSIGNED: ScheduleResult.UNSIGNED, Reject.BAD_SIGNATURE: ScheduleResult.BAD_SIGNATURE,

@@ -22,7 +22,7 @@ import numpy as np
 
 from protocol.mavlink import MavlinkEndpoint, SigningConfig, dialect, load_key_file
 from satellite_fw.emulated.loop import Sample, SatelliteConfig, SatelliteLoop
-from satellite_fw.emulated.safe_mode import SafeKind
+from satellite_fw.gnc.safe_mode import SafeKind
 from sim_plant.vehicle import load_vehicle
 
 SAT_SYSID, SAT_COMPID = 1, 1

@@ -1,11 +1,11 @@
 """Generate the firmware's vehicle constants from sim_plant/vehicles/*.toml (one source of truth), plus the
-safe-mode PD gains from groundstation.control.pd.PDGains.
+safe-mode PD gains from satellite_fw.gnc.pd.PDGains.
 
 Usage: ``python satellite_fw/tools/gen_vehicle.py OUT.c`` (the Makefile runs it).
 
 Everything comes from ``sim_plant.vehicle.load_vehicle`` (so the derived values,
 bilateral pairs, u_max = F_peak * window / T, are the very ones the plant and the
-ground use) and the estimator tuning from ``satellite_fw.emulated.estimator``
+ground use) and the estimator tuning from ``satellite_fw.gnc.estimator``
 (the Python twin's defaults). Floats are written with ``repr`` (17 significant
 digits): the C doubles equal the Python floats bit for bit. The output defines
 ``tfr_vehicles[]`` / ``tfr_vehicle_count`` declared in ``include/vehicle.h``.
@@ -19,8 +19,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from groundstation.control.pd import PDGains  # noqa: E402
-from satellite_fw.emulated.estimator import EstimatorConfig  # noqa: E402
+from satellite_fw.gnc.estimator import EstimatorConfig  # noqa: E402
+from satellite_fw.gnc.pd import PDGains  # noqa: E402
 from sim_plant.vehicle import VEHICLE_FILES, load_vehicle  # noqa: E402
 
 MAX_THRUSTERS = 12
@@ -79,7 +79,7 @@ const struct tfr_vehicle tfr_vehicles[] = {{
 }};
 const size_t tfr_vehicle_count = sizeof tfr_vehicles / sizeof tfr_vehicles[0];
 
-/* groundstation.control.pd.PDGains defaults (thesis 6.1.1), for the safe-mode PD. */
+/* satellite_fw.gnc.pd.PDGains defaults (thesis 6.1.1), for the safe-mode PD. */
 const struct safe_pd_gains tfr_pd_gains = {{{gains}}};
 """
     out = Path(argv[1])

@@ -91,7 +91,7 @@ def run(connect: list[str], duration_s: float | None = None) -> int:
     from rich.console import Console
     from rich.live import Live
 
-    from sim_plant.process import open_zenoh
+    from protocol.bus import open_zenoh
 
     state = MonitorState()
     z = open_zenoh(connect)

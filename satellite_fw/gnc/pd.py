@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from groundstation.control.allocation import Allocation, Allocator
+from satellite_fw.gnc.allocation import Allocation, Allocator
 from sim_plant.dynamics import dcm, q_error_vec, rot2
 
 

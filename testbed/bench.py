@@ -1,6 +1,6 @@
 """`tfr-hil bench mpc`: the thesis NLPs of mpc-benchmark.md, solved side by side.
 
-Instances (shared/reference/mpc-benchmark.md sect. 1-2): A_i, A_ii, A_iii
+Instances (docs/mpc-benchmark.md sect. 1-2): A_i, A_ii, A_iii
 (6DOF, Table 6.2), B_i, B_ii (3DOF, Table 6.5, thesis sin attitude error),
 B_ii_guess (B_ii from U0 = umax [0.5, 0.5, 0]); all others start from U = 0.
 Solvers on the identical NLP: the project's SQP (groundstation.mpc),

@@ -1,6 +1,6 @@
 """HIL scenario files (TOML): what to fly, what breaks, how the link and the clock behave.
 
-Example (``scenarios/*.toml``; ``groundstation/hil/default.toml`` = the embedded default)::
+Example (``scenarios/*.toml``; ``testbed/hil/default.toml`` = the embedded default)::
 
     name = "6dof-thr9-mpc"
     vehicle = "6dof"            # or "3dof"

@@ -24,8 +24,8 @@ import signal
 import sys
 from pathlib import Path
 
+from protocol.bus import KEY_ALIVE, KEY_CLOCK, KEY_SYNC, open_zenoh, put_json
 from protocol.link_emulator import LinkConfig, LinkEmulator, LinkRelay, Outage
-from sim_plant.process import KEY_ALIVE, KEY_CLOCK, KEY_SYNC, open_zenoh, put_json
 
 KEY_LINK_STATS = "tfr/link/stats"
 

@@ -9,33 +9,15 @@ Fuel = propellant used as a percentage of one tank.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-from sim_plant.dynamics import attitude_error_deg
+from sim_plant.goal import Tolerances, errors
 
-
-@dataclass(frozen=True)
-class Tolerances:
-    position_m: float = 0.05
-    attitude_deg: float = 5.0
-    speed_m_s: float = 0.005
-    rate_deg_s: float = 0.5
-    hold_s: float = 20.0
-
-
-def errors(dof: int, x: np.ndarray, x_ref: np.ndarray) -> tuple[float, float, float, float]:
-    """(position error [m], attitude error [deg], speed [m/s], rate [deg/s]) of one state."""
-    if dof == 6:
-        return (float(np.linalg.norm(x[0:3] - x_ref[0:3])), attitude_error_deg(x[6:10], x_ref[6:10]),
-                float(np.linalg.norm(x[3:6] - x_ref[3:6])), float(np.degrees(np.linalg.norm(x[10:13]))))
-    return (float(np.linalg.norm(x[0:2] - x_ref[0:2])), attitude_error_deg(x[4], x_ref[4]),
-            float(np.linalg.norm(x[2:4] - x_ref[2:4])), float(np.degrees(abs(x[5]))))
+DEFAULT_TOLERANCES = Tolerances()
 
 
 def completion_time(dof: int, t: np.ndarray, X: np.ndarray, x_ref: np.ndarray,
-                    tol: Tolerances = Tolerances()) -> float | None:
+                    tol: Tolerances = DEFAULT_TOLERANCES) -> float | None:
     """Settling time [s from t[0]] of the sampled truth trajectory, or None."""
     ok = np.array([all(e <= lim for e, lim in zip(errors(dof, x, x_ref),
                                                   (tol.position_m, tol.attitude_deg, tol.speed_m_s,

@@ -15,7 +15,7 @@ Documented behaviour:
   sends the request, and switches back to MPC at k + c when the schedule
   arrives.
 
-The C firmware ports the same PD + allocator (groundstation/control is the
+The C firmware ports the same PD + allocator (satellite_fw/gnc is the
 reference implementation).
 """
 
@@ -25,6 +25,8 @@ from enum import StrEnum
 
 import numpy as np
 
+from satellite_fw.gnc.allocation import ActiveSetAllocator
+from satellite_fw.gnc.pd import PDController
 from sim_plant.vehicle import Vehicle
 
 
@@ -58,13 +60,7 @@ class SafeMode:
         if self.kind is SafeKind.NULL:
             self._ctrl = None
             return
-        from groundstation.control.pd import PDController
-
-        try:
-            from groundstation.control.allocation import ActiveSetAllocator as Alloc
-        except ImportError:  # pragma: no cover - older tree
-            from groundstation.control.allocation import MixingAllocator as Alloc
-        self._ctrl = PDController(self.v, Alloc(self.v, self._mask), self._hold, name="safe-pd")
+        self._ctrl = PDController(self.v, ActiveSetAllocator(self.v, self._mask), self._hold, name="safe-pd")
 
     def exit(self) -> None:
         self.active = False

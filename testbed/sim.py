@@ -19,15 +19,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from groundstation.control import registry as baseline
-from groundstation.control.allocation import MixingAllocator
-from groundstation.control.pd import PDController
-from groundstation.maneuvers import maneuver
-from groundstation.metrics import summary
 from groundstation.mpc.controller import make_mpc
+from satellite_fw.gnc import registry as baseline
+from satellite_fw.gnc.allocation import MixingAllocator
+from satellite_fw.gnc.pd import PDController
+from sim_plant.maneuvers import maneuver
 from sim_plant.plant import Plant, PlantConfig
 from sim_plant.thrusters import ThrusterFailure
 from sim_plant.vehicle import Vehicle, load_vehicle
+from testbed.metrics import summary
 
 
 @dataclass(frozen=True)
@@ -41,7 +41,7 @@ class SimOptions:
     attitude_error : 3DOF MPC attitude error form ("half-angle" | "sin").
     estimator : what the controller sees: "truth" (the truth state, or with
     ``noise`` the measured position/attitude/rate with the true velocity) or "kf"
-    (the satellite's own Kalman filter, satellite_fw.emulated.estimator, on the
+    (the satellite's own Kalman filter, satellite_fw.gnc.estimator, on the
     plant's measurements: the information the HIL loop's controller has).
     mpc_variant : MPC variant ("tuned" | "thesis"; None = "tuned" or extra["mpc_variant"]),
     groundstation.mpc.controller.variant_settings.
@@ -119,7 +119,7 @@ def run_sim(opts: SimOptions, progress: Callable[[int, int], None] | None = None
     x_est = plant.x.copy()
     kf = None
     if opts.estimator == "kf":
-        from satellite_fw.emulated.estimator import Estimator  # the satellite's filter, not a copy
+        from satellite_fw.gnc.estimator import Estimator  # the satellite's filter, not a copy
 
         kf = Estimator(v)
         m = plant.measure()

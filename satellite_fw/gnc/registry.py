@@ -1,4 +1,4 @@
-"""Controller factories of the baseline techniques for ``groundstation.sim.CONTROLLERS``.
+"""Controller factories of the baseline techniques for ``testbed.sim.CONTROLLERS``.
 
 Each factory is ``(vehicle, mask, x_ref, options) -> controller`` with
 ``controller.step(k, t, x) -> per-thruster forces [N]`` (sim.py's contract).
@@ -6,12 +6,12 @@ Each factory is ``(vehicle, mask, x_ref, options) -> controller`` with
 
 from __future__ import annotations
 
-from groundstation.control.allocation import (
+from satellite_fw.gnc.allocation import (
     TUNED_WEIGHTS_6DOF,
     ActiveSetAllocator,
     RedistributedPinvAllocator,
 )
-from groundstation.control.pd import PDController
+from satellite_fw.gnc.pd import PDController
 
 
 def tuned_weights(vehicle) -> tuple[float, ...]:
@@ -38,8 +38,8 @@ def pd_active_set_weighted(vehicle, mask, x_ref, opts):
 def piecewise(vehicle, mask, x_ref, opts):
     """Piecewise trajectory planner + PD + active set (thesis 6.1.3); ValueError if the failure
     set leaves fewer than two torques and one force. Plans from the maneuver's start state."""
-    from groundstation.control.piecewise import PiecewiseController
-    from groundstation.maneuvers import maneuver
+    from satellite_fw.gnc.piecewise import PiecewiseController
+    from sim_plant.maneuvers import maneuver
 
     x0, goal = maneuver(vehicle.dof, opts.maneuver)
     return PiecewiseController(vehicle, mask, x0, goal if x_ref is None else x_ref)

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from groundstation.control.active_set import QPStatus, solve_bounded_lsq
+from satellite_fw.gnc.active_set import QPStatus, solve_bounded_lsq
 from sim_plant.vehicle import Vehicle
 
 #: Thesis 6.1.2 tuned weighting: 0.95 on each torque, 0.05 on each force.

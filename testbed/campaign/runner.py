@@ -24,8 +24,8 @@ from datetime import UTC, datetime
 from multiprocessing import get_context
 from pathlib import Path
 
-from groundstation.campaign.plan import CampaignSettings, RunSpec
-from groundstation.campaign.store import ResultWriter, check_settings, code_version, latest, load_records
+from testbed.campaign.plan import CampaignSettings, RunSpec
+from testbed.campaign.store import ResultWriter, check_settings, code_version, latest, load_records
 
 SUMMARY_FIELDS = ("completed", "completion_time_s", "fuel_pct", "final_position_error_m",
                   "final_attitude_error_deg", "max_rate_deg_s")
@@ -59,17 +59,17 @@ def preload() -> None:
     import importlib
     import pkgutil
 
-    import groundstation.control
     import groundstation.mpc
+    import satellite_fw.gnc
 
-    for pkg in (groundstation.control, groundstation.mpc):
+    for pkg in (satellite_fw.gnc, groundstation.mpc):
         for m in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + "."):
             importlib.import_module(m.name)
 
 
 def _plannable(settings: CampaignSettings, failed) -> bool:
-    from groundstation.campaign.plan import _vehicle
-    from groundstation.control.piecewise import capability
+    from satellite_fw.gnc.piecewise import capability
+    from testbed.campaign.plan import _vehicle
 
     v = _vehicle(settings.vehicle)
     return capability(v, v.mask(list(failed))).plannable(v.dof)
@@ -92,8 +92,8 @@ def run_one(settings: CampaignSettings, spec: RunSpec, code: str = "unknown") ->
         if spec.controller == "piecewise" and not _plannable(settings, spec.failed):
             rec.update(status="refused", error="piecewise: fewer than two torques and one force left")
         else:
-            from groundstation.campaign.settling import settling
-            from groundstation.sim import run_sim
+            from testbed.campaign.settling import settling
+            from testbed.sim import run_sim
 
             res = run_sim(settings.sim_options(spec.failed, spec.maneuver))
             s = res.summary

@@ -5,6 +5,6 @@ results.jsonl) -> summary.py (coverage) -> report.py (tables, plots);
 cli.py adds `tfr-hil campaign` and `tfr-hil report`.
 """
 
-from groundstation.campaign.cli import add_parser
+from testbed.campaign.cli import add_parser
 
 __all__ = ["add_parser"]

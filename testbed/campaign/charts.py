@@ -6,15 +6,15 @@ from pathlib import Path
 
 import numpy as np
 
-from groundstation.campaign.report import SIZE_NAMES, THESIS
-from groundstation.campaign.store import latest
-from groundstation.campaign.summary import BOTH
+from testbed.campaign.report import SIZE_NAMES, THESIS
+from testbed.campaign.store import latest
+from testbed.campaign.summary import BOTH
 
 
 def plot_coverage(cov: dict, path: Path) -> Path:
     """Handled [%] per failure-set size, bars per controller; left over classes, right over
     combinations; the thesis's Table 6.3 values as black ticks on the bars of its controllers."""
-    from groundstation.plots import _mpl
+    from testbed.plots import _mpl
 
     plt = _mpl()
     sizes = sorted({s for e in cov.values() for s in e["by_size"]})
@@ -45,7 +45,7 @@ def plot_coverage(cov: dict, path: Path) -> Path:
 def plot_time_fuel(records: list[dict], path: Path) -> Path:
     """Completion time [s] vs fuel [% of one tank] of the completed runs; colour = controller,
     marker = failure-set size."""
-    from groundstation.plots import _mpl
+    from testbed.plots import _mpl
 
     plt = _mpl()
     recs = [r for r in latest(records).values() if r["completed"]]

@@ -14,7 +14,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from groundstation.campaign.plan import CampaignSettings, run_key
+from testbed.campaign.plan import CampaignSettings, run_key
 
 RESULTS = "results.jsonl"
 META = "campaign.json"

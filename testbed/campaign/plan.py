@@ -2,7 +2,7 @@
 
 A failure case is a set of failed-off thrusters (1-based ids). Failure sets of
 one size are grouped into rotation-symmetry classes by the colleague's
-``groundstation.control.coverage.failure_classes`` (6DOF: 12 rotations ->
+``testbed.coverage.failure_classes`` (6DOF: 12 rotations ->
 1 single, 7 double, 21 triple classes over 12 / 66 / 220 combinations). A
 campaign runs either one representative per class (the lexicographically
 smallest member; the thesis's method) or every combination (``all``), on
@@ -15,7 +15,7 @@ import itertools
 from dataclasses import asdict, dataclass
 from functools import cache
 
-from groundstation.maneuvers import MANEUVERS
+from sim_plant.maneuvers import MANEUVERS
 
 SIZES = (1, 2, 3)
 
@@ -24,7 +24,7 @@ SIZES = (1, 2, 3)
 class CampaignSettings:
     """Everything that changes the outcome of one run, except the failure set and maneuver.
 
-    controller : a ``groundstation.sim.CONTROLLERS`` key. vehicle : "6dof" | "3dof".
+    controller : a ``testbed.sim.CONTROLLERS`` key. vehicle : "6dof" | "3dof".
     duration_s : run length [s]. seed : plant RNG seed. delay_periods : MPC processing
     delay [control periods]. prediction : MPC delay compensation. mpc_variant : None
     (the controller's default) or an ``opts.extra["mpc_variant"]`` value.
@@ -39,7 +39,7 @@ class CampaignSettings:
     mpc_variant: str | None = None
 
     def __post_init__(self):
-        from groundstation.sim import CONTROLLERS
+        from testbed.sim import CONTROLLERS
 
         if self.controller not in CONTROLLERS:
             raise ValueError(f"unknown controller {self.controller!r}: choose one of {sorted(CONTROLLERS)}")
@@ -58,7 +58,7 @@ class CampaignSettings:
         return d
 
     def sim_options(self, failed: tuple[int, ...], maneuver: str):
-        from groundstation.sim import SimOptions
+        from testbed.sim import SimOptions
 
         extra = {"mpc_variant": self.mpc_variant} if self.mpc_variant else {}
         return SimOptions(vehicle=self.vehicle, controller=self.controller, failed=tuple(failed),
@@ -131,7 +131,7 @@ def _vehicle(name: str):
 @cache
 def classes(vehicle: str, size: int) -> tuple[FailureClass, ...]:
     """The rotation-symmetry classes of failure sets of ``size`` (via control.coverage)."""
-    from groundstation.control.coverage import failure_classes
+    from testbed.coverage import failure_classes
 
     return tuple(FailureClass(size, i, tuple(orbit))
                  for i, orbit in enumerate(failure_classes(_vehicle(vehicle), size)))

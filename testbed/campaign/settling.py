@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from groundstation.metrics import Tolerances, errors
+from testbed.metrics import Tolerances, errors
 
 LIMITS = ("position", "attitude", "speed", "rate")
 

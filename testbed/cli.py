@@ -9,17 +9,12 @@ import argparse
 import json
 import sys
 
-
-def _ids(text: str) -> tuple[int, ...]:
-    try:
-        return tuple(int(s) for s in text.split(",") if s.strip())
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--failed takes comma-separated thruster ids, got {text!r}") from None
+from sim_plant.vehicle import parse_thruster_ids as _ids
 
 
 def add_sim_flags(p: argparse.ArgumentParser) -> None:
     """Flags shared by `sim` and `run` (SPEC 6a)."""
-    from groundstation.sim import CONTROLLERS
+    from testbed.sim import CONTROLLERS
 
     p.add_argument("--vehicle", choices=["6dof", "3dof"], default="6dof")
     p.add_argument("--controller", choices=sorted(CONTROLLERS), default="pd-mix")
@@ -69,7 +64,7 @@ def print_summary(s: dict, as_json: bool) -> None:
 
 
 def cmd_sim(a) -> int:
-    from groundstation.sim import SimOptions, run_sim
+    from testbed.sim import SimOptions, run_sim
 
     opts = SimOptions(vehicle=a.vehicle, controller=a.controller, failed=a.failed, maneuver=a.maneuver,
                       duration_s=a.duration, delay_periods=a.delay_periods, prediction=not a.no_prediction,
@@ -79,7 +74,7 @@ def cmd_sim(a) -> int:
     with prog:
         res = run_sim(opts, cb)
     if a.plot:
-        from groundstation.plots import plot_run
+        from testbed.plots import plot_run
 
         res.summary["plots"] = [str(p) for p in plot_run(res, a.plot)]
     print_summary(res.summary, a.json)
@@ -102,28 +97,22 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _optional_hooks():
-    """Subcommands contributed by other modules: each exposes add_parser(subparsers)."""
+def _subcommand_hooks():
+    """Subcommands contributed by other modules: each exposes add_parser(subparsers).
+
+    The modules are imported here, but each imports its heavy dependencies only inside
+    the command it runs, so that ``tfr-hil sim`` loads no solver or symbolic algebra."""
     import importlib
 
-    hooks = []
-    for mod in ("groundstation.bench", "groundstation.analysis.cli", "groundstation.hil.cli",
-                "groundstation.campaign"):
-        try:
-            m = importlib.import_module(mod)
-        except ModuleNotFoundError as e:
-            if e.name and mod.startswith(e.name):
-                continue
-            raise
-        hooks.append(m.add_parser)
-    return hooks
+    return [importlib.import_module(mod).add_parser
+            for mod in ("testbed.bench", "groundstation.analysis.cli", "testbed.hil.cli", "testbed.campaign")]
 
 
 _HOOKS: list = []
 
 
 def main(argv: list[str] | None = None) -> int:
-    _HOOKS[:] = _optional_hooks()
+    _HOOKS[:] = _subcommand_hooks()
     a = build_parser().parse_args(argv)
     try:
         return a.func(a)

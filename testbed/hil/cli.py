@@ -1,4 +1,4 @@
-"""HIL subcommands of `tfr-hil` (loaded by groundstation/cli.py): run, plant, satellite, groundstation, relay,
+"""HIL subcommands of `tfr-hil` (loaded by testbed/cli.py): run, plant, satellite, groundstation, relay,
 monitor. `run` follows SPEC 6a; `--json` prints exactly one JSON object on stdout, progress goes to stderr."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from pathlib import Path
 
 
 def _ids(text: str):
-    from groundstation.cli import _ids as ids
+    from testbed.cli import _ids as ids
 
     return ids(text)
 
@@ -39,9 +39,9 @@ def add_run_flags(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_run(a) -> int:
-    from groundstation.cli import print_summary
-    from groundstation.hil import scenario as scn
-    from groundstation.hil.orchestrator import HilError, run_hil
+    from testbed.cli import print_summary
+    from testbed.hil import scenario as scn
+    from testbed.hil.orchestrator import HilError, run_hil
 
     sc = scn.load(a.scenario)
     sc = scn.with_overrides(sc, vehicle=a.vehicle, maneuver=a.maneuver, duration_s=a.duration, seed=a.seed,
@@ -90,12 +90,12 @@ def add_parser(sub) -> None:
     for name, module, help_ in (("plant", "sim_plant.process", "the plant process alone (clock owner)"),
                                 ("satellite", "satellite_fw.emulated.process", "the emulated satellite alone"),
                                 ("groundstation", "groundstation.daemon", "the ground-station MPC daemon alone"),
-                                ("relay", "groundstation.hil.relay", "the link relay alone")):
+                                ("relay", "testbed.hil.relay", "the link relay alone")):
         q = sub.add_parser(name, help=help_, add_help=False)
         q.add_argument("rest", nargs=argparse.REMAINDER)
         q.set_defaults(func=_passthrough(module))
     m = sub.add_parser("monitor", help="live state, plan and solver stats over Zenoh (rich)")
     m.add_argument("--zenoh-connect", action="append", required=True, metavar="tcp/127.0.0.1:PORT")
     m.add_argument("--duration", type=float, default=None, help="stop after this many wall seconds")
-    m.set_defaults(func=lambda a: __import__("groundstation.hil.monitor", fromlist=["main"]).run(
+    m.set_defaults(func=lambda a: __import__("testbed.hil.monitor", fromlist=["main"]).run(
         a.zenoh_connect, a.duration))

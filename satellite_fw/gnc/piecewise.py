@@ -36,11 +36,11 @@ from enum import StrEnum
 
 import numpy as np
 
-from groundstation.control.active_set import solve_bounded_lsq
-from groundstation.control.allocation import ActiveSetAllocator
-from groundstation.control.pd import PDController, PDGains
-from groundstation.metrics import errors
+from satellite_fw.gnc.active_set import solve_bounded_lsq
+from satellite_fw.gnc.allocation import ActiveSetAllocator
+from satellite_fw.gnc.pd import PDController, PDGains
 from sim_plant.dynamics import qmul, quat_from_axis_angle
+from sim_plant.goal import errors
 
 AXES = "xyz"
 

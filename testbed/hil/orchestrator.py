@@ -33,7 +33,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from groundstation.hil.scenario import Scenario
+from testbed.hil.scenario import Scenario
 
 PY = sys.executable
 STARTED: list[int] = []
@@ -212,9 +212,9 @@ def _forge_unsigned_schedule(sat_port: int, vehicle, k_start: int) -> None:
 
 def run_hil(sc: Scenario, out: Path, progress=None, wall_timeout_s: float | None = None) -> dict:
     """Fly scenario ``sc`` with separate processes; return the run summary (also out/summary.json)."""
-    from groundstation.maneuvers import maneuver
+    from protocol.bus import KEY_INJECT, open_zenoh, put_json
     from protocol.mavlink import write_key_file
-    from sim_plant.process import KEY_INJECT, open_zenoh, put_json
+    from sim_plant.maneuvers import maneuver
     from sim_plant.vehicle import load_vehicle
 
     sat_prog = satellite_program(sc.satellite.kind)
@@ -254,7 +254,7 @@ def run_hil(sc: Scenario, out: Path, progress=None, wall_timeout_s: float | None
                                                    "start_time_s": f.start_time_s, "thrust_factor": f.thrust_factor})]
         pg.start("plant", plant_cmd)
         gport = free_udp_port()
-        pg.start("relay", [PY, "-m", "groundstation.hil.relay", "--config", json.dumps(sc.link_json()),
+        pg.start("relay", [PY, "-m", "testbed.hil.relay", "--config", json.dumps(sc.link_json()),
                            "--seed", str(sc.seed), "--period", str(v.period), "--zenoh-connect", zep,
                            "--peer-b", str(gport), "--out", str(out), "--ready-file", str(out / "relay.ready")])
         plant = _wait_file(out / "plant.ready", pg, "plant")
@@ -330,9 +330,9 @@ def _fire(ev, pg, gs_cmd, z, sat_port, v, k_next, key_inject, put_json, rec) -> 
 
 def summarize(sc: Scenario, out: Path, rec: Recorder, wall: float) -> dict:
     """The SPEC 6a run summary from the processes' outputs (metrics.summary, as `tfr-hil sim`)."""
-    from groundstation.maneuvers import maneuver
-    from groundstation.metrics import summary
+    from sim_plant.maneuvers import maneuver
     from sim_plant.vehicle import load_vehicle
+    from testbed.metrics import summary
 
     v = load_vehicle(sc.vehicle)
     _, x_ref = maneuver(v.dof, sc.maneuver)
@@ -389,7 +389,7 @@ def _read_json(p: Path) -> dict:
 
 
 def _plots(v, tr, x_ref, s, rec, out):
-    from groundstation.plots import plot_run
+    from testbed.plots import plot_run
 
     U = tr["on_times"] / v.period * v.peak_thrust
     preds = []

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from groundstation.campaign.store import load_records
-from groundstation.campaign.summary import BOTH, class_rows, coverage
+from testbed.campaign.store import load_records
+from testbed.campaign.summary import BOTH, class_rows, coverage
 
 #: Thesis Table 6.3 (6DOF): failure cases handled [%], computed over symmetry classes
 #: (42.8 = 3/7, 4.8 = 1/21, 85.7 = 6/7, 71.4 = 15/21); thruster 9 failed: completion time [s], fuel [%].
@@ -27,7 +27,7 @@ def _cell_pct(h: dict, kind: str, n: int) -> str:
 
 def _thr9(records, controller: str, key: str) -> str:
     """The thesis's case (thruster 9 failed, representative maneuver), when it was simulated."""
-    from groundstation.campaign.store import latest
+    from testbed.campaign.store import latest
 
     r = latest(records or []).get((controller, (9,), "representative"))
     if r is None:
@@ -86,7 +86,7 @@ def _outcome(m: dict) -> str:
 def class_table(records: list[dict], cov: dict) -> tuple[list[str], list[list[str]]]:
     """One row per class: representative, members, then per controller and maneuver the outcome
     (yes/no with completion time [s] and fuel [%]; k/n completed when several members ran)."""
-    from groundstation.campaign.store import latest
+    from testbed.campaign.store import latest
 
     recs = latest(records)
     head = ["size", "class", "representative", "members"]
@@ -139,8 +139,8 @@ def notes(cov: dict) -> list[str]:
 
 def why_lines(records: list[dict]) -> list[str]:
     """Plain-language lines on the runs that did not complete (runs with settling diagnostics)."""
-    from groundstation.campaign.settling import why_not_completed
-    from groundstation.campaign.store import latest
+    from testbed.campaign.settling import why_not_completed
+    from testbed.campaign.store import latest
 
     out = []
     for c, e in why_not_completed(list(latest(records).values())).items():
@@ -199,7 +199,7 @@ def write_report(dirs: list[Path], out: Path, markdown: bool = False, plot: bool
         print_tables(cov, markdown=markdown, records=records)
     plots = []
     if plot:
-        from groundstation.campaign.charts import plot_coverage, plot_time_fuel
+        from testbed.campaign.charts import plot_coverage, plot_time_fuel
 
         plots = [plot_coverage(cov, out / "coverage.png"), plot_time_fuel(records, out / "time_fuel.png")]
     return cov, md, plots

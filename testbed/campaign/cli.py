@@ -46,10 +46,10 @@ def add_parser(sub) -> None:
 
 
 def cmd_campaign(a) -> int:
-    from groundstation.campaign.plan import CampaignSettings, build_plan, parse_maneuvers, parse_sizes
-    from groundstation.campaign.runner import run_campaign
-    from groundstation.campaign.store import check_settings, load_records
-    from groundstation.campaign.summary import coverage
+    from testbed.campaign.plan import CampaignSettings, build_plan, parse_maneuvers, parse_sizes
+    from testbed.campaign.runner import run_campaign
+    from testbed.campaign.store import check_settings, load_records
+    from testbed.campaign.summary import coverage
 
     settings = CampaignSettings(controller=a.controller, vehicle=a.vehicle, duration_s=a.duration, seed=a.seed,
                                 delay_periods=a.delay_periods, prediction=not a.no_prediction,
@@ -80,14 +80,14 @@ def cmd_campaign(a) -> int:
     if a.json:
         print(json.dumps(summary))
     else:
-        from groundstation.campaign.report import print_tables
+        from testbed.campaign.report import print_tables
 
         print_tables({a.controller: cov}, markdown=False, note=summary["note"])
     return 130 if res.interrupted else 0
 
 
 def cmd_report(a) -> int:
-    from groundstation.campaign.report import write_report
+    from testbed.campaign.report import write_report
 
     dirs = [Path(d) for d in a.dirs]
     for d in dirs:

@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import statistics
 
-from groundstation.campaign.plan import class_of, classes, combinations, run_key
-from groundstation.campaign.store import latest
+from testbed.campaign.plan import class_of, classes, combinations, run_key
+from testbed.campaign.store import latest
 
 BOTH = "both"
 
