@@ -11,6 +11,9 @@ command -v gcc  >/dev/null 2>&1 || need_apt+=(build-essential)
 command -v make >/dev/null 2>&1 || need_apt+=(make)
 python3 -c 'import ensurepip, venv' >/dev/null 2>&1 || need_apt+=(python3-venv)
 [ -f /usr/include/cmocka.h ] || need_apt+=(libcmocka-dev)   # C firmware unit tests (make -C satellite_fw test)
+# Python.h for the compiled QP loop (groundstation/mpc/_qpcore.c, built by pip install -e)
+python3 -c 'import os, sysconfig; assert os.path.exists(os.path.join(sysconfig.get_paths()["include"], "Python.h"))' \
+  >/dev/null 2>&1 || need_apt+=(python3-dev)
 if [ ${#need_apt[@]} -gt 0 ]; then
   echo "setup: installing Debian packages: ${need_apt[*]}" >&2
   SUDO=""; [ "$(id -u)" -eq 0 ] || SUDO=sudo
@@ -20,8 +23,9 @@ fi
 
 [ -x .venv/bin/python ] || { echo "setup: creating .venv" >&2; python3 -m venv .venv; }
 stamp=.setup-stamp
-want=$(cat pyproject.toml | sha256sum | cut -d' ' -f1)
-if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
+# the editable install also compiles the C extension in place: redo it when its source changes
+want=$(cat pyproject.toml setup.py groundstation/mpc/_qpcore.c | sha256sum | cut -d' ' -f1)
+if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ] || ! compgen -G 'groundstation/mpc/_qpcore*.so' >/dev/null; then
   echo "setup: installing Python packages (pip install -e .[test,bench])" >&2
   .venv/bin/python -m pip install -q --upgrade pip >&2
   .venv/bin/python -m pip install -q -e '.[test,bench]' >&2

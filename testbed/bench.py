@@ -4,9 +4,11 @@ Instances (docs/mpc-benchmark.md sect. 1-2): A_i, A_ii, A_iii
 (6DOF, Table 6.2), B_i, B_ii (3DOF, Table 6.5, thesis sin attitude error),
 B_ii_guess (B_ii from U0 = umax [0.5, 0.5, 0]); all others start from U = 0.
 Solvers on the identical NLP: the project's SQP (groundstation.mpc),
-scipy SLSQP with finite-difference derivatives (on z = U/umax), and CasADi +
-IPOPT with exact derivatives (optional: skipped with a message if casadi is
-not importable). CasADi traces the project's own ``sim_plant.dynamics.f``
+scipy SLSQP with finite-difference derivatives (on z = U/umax), and CasADi's
+IPOPT (exact Hessian; L-BFGS) and sqpmethod (qrqp, exact Hessian) (optional:
+skipped with a message if casadi is not importable). ``comparison`` gives per
+instance the ratio to the fastest reference solver that converged (feasible, at
+the best-known optimum). CasADi traces the project's own ``sim_plant.dynamics.f``
 (object arrays of SX scalars), so there is still one copy of the equations of
 motion. Also thesis Table 5.1: Rosenbrock s.t. x1^2 + x2^2 <= 1.5 from [-1.5, 0].
 The solvers of one instance are timed in interleaved rounds (``_interleaved``), so
@@ -170,13 +172,30 @@ def _casadi_nlp(inst: Instance):
     return ca, {"x": z, "f": J, "g": g}
 
 
-def solve_ipopt(inst: Instance, solver_cache: dict) -> dict:
-    if inst.name not in solver_cache:
-        ca, nlp = _casadi_nlp(inst)
-        opts = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False, "ipopt.tol": 1e-10,
+# CasADi reference solvers on the identical NLP (mpc-benchmark.md's columns): IPOPT with
+# the exact Hessian and with L-BFGS, and CasADi's own SQP (sqpmethod) with its active-set
+# QP qrqp and the exact Hessian (no convexification).
+_QUIET_IPOPT = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False, "ipopt.tol": 1e-10,
                 "ipopt.max_iter": 500}
-        solver_cache[inst.name] = (ca, ca.nlpsol("s", "ipopt", nlp, opts), nlp["g"].shape[0])
-    ca, S, ng = solver_cache[inst.name]
+CASADI_SOLVERS = {
+    "ipopt": ("ipopt", _QUIET_IPOPT),
+    "ipopt_lbfgs": ("ipopt", {**_QUIET_IPOPT, "ipopt.hessian_approximation": "limited-memory"}),
+    "sqpmethod_qrqp": ("sqpmethod", {"qpsol": "qrqp", "max_iter": 100, "print_time": False, "print_header": False,
+                                     "print_iteration": False, "print_status": False, "error_on_fail": False,
+                                     "qpsol_options": {"print_iter": False, "print_header": False,
+                                                       "print_info": False, "error_on_fail": False}}),
+}
+
+
+def solve_casadi(inst: Instance, kind: str, solver_cache: dict) -> dict:
+    """One solve of ``inst`` with the CasADi solver ``kind`` (CASADI_SOLVERS); the solver
+    is built once per (instance, kind) and cached (graph and derivatives outside the timing)."""
+    key = (inst.name, kind)
+    if key not in solver_cache:
+        ca, nlp = _casadi_nlp(inst)
+        plugin, opts = CASADI_SOLVERS[kind]
+        solver_cache[key] = (ca.nlpsol("s", plugin, nlp, opts), nlp["g"].shape[0])
+    S, ng = solver_cache[key]
     pr = inst.problem
     P = pr.horizon
     sol = S(x0=inst.U0.ravel() / pr.umax, lbx=np.tile(pr.lo, P) / pr.umax, ubx=np.tile(pr.hi, P) / pr.umax,
@@ -247,7 +266,31 @@ def _interleaved(fns: dict, reps: dict) -> dict:
     return rows
 
 
-def run(reps: int = 20, slow_reps: int = 3, ipopt_reps: int = 10, progress=None) -> dict:
+# A reference solution counts as converged when it is feasible and at the best-known optimum
+# (mpc-benchmark.md lists the optima to 6 significant digits).
+CONVERGED_REL = 1e-5
+CONVERGED_VIOL = 1e-6
+
+
+def converged(row: dict) -> bool:
+    """Feasible (max |e_p| <= 1e-6) and at the best-known optimum (relative 1e-5)."""
+    return bool(row["max_violation"] <= CONVERGED_VIOL and row["rel_error_vs_best"] <= CONVERGED_REL)
+
+
+def _repeats(fn, cap: int, budget_s: float) -> int:
+    """Untimed warm-up call; then as many repetitions as fit in budget_s (<= cap; 3 at
+    least if a solve takes under budget_s / 3, else 1)."""
+    t = time.perf_counter()
+    fn()
+    dt = time.perf_counter() - t
+    return max(1 if 3 * dt > budget_s else min(cap, 3), min(cap, int(budget_s / max(dt, 1e-9))))
+
+
+def run(reps: int = 20, slow_reps: int = 1, ipopt_reps: int = 10, budget_s: float = 1.0, progress=None) -> dict:
+    """Every instance with every solver, interleaved (``_interleaved``). Repetitions: ``reps``
+    for the project's SQP, ``slow_reps`` for SLSQP, up to ``ipopt_reps`` for each CasADi
+    solver but no more than fit in ``budget_s`` (a solver taking ~1 s, sqpmethod diverging
+    on B_ii, gets 1), so that the whole run stays under a minute on 2 cores."""
     # single-threaded BLAS as the controller uses it (groundstation.mpc.blas) and as the
     # reference run did (mpc-benchmark.md); 2 OpenBLAS threads on these 30 x 30 matrices
     # only add wake-up latency, and badly so when another process loads the second core
@@ -258,8 +301,8 @@ def run(reps: int = 20, slow_reps: int = 3, ipopt_reps: int = 10, progress=None)
     except ImportError:
         have_casadi = False
     insts = instances()
-    result: dict = {"instances": {}, "reference_check": check_reference(),
-                    "skipped": [] if have_casadi else ["ipopt: casadi not importable (pip install casadi)"]}
+    result: dict = {"instances": {}, "reference_check": check_reference(), "comparison": {},
+                    "skipped": [] if have_casadi else ["casadi solvers: casadi not importable (pip install casadi)"]}
     cache: dict = {}
     total = len(insts) + 1
     for n, inst in enumerate(insts):
@@ -268,13 +311,17 @@ def run(reps: int = 20, slow_reps: int = 3, ipopt_reps: int = 10, progress=None)
         fns = {"sqp": lambda i=inst: solve_sqp(i), "slsqp_fd": lambda i=inst: solve_slsqp(i)}
         nrep = {"sqp": reps, "slsqp_fd": slow_reps}
         if have_casadi:
-            fns["ipopt"] = lambda i=inst: solve_ipopt(i, cache)
-            nrep["ipopt"] = ipopt_reps
-            fns["ipopt"]()                          # build (graph + solver) outside the timing
+            for kind in CASADI_SOLVERS:
+                fns[kind] = lambda i=inst, k=kind: solve_casadi(i, k, cache)
+                nrep[kind] = _repeats(fns[kind], ipopt_reps, budget_s)
         rows = _interleaved(fns, nrep)
         for row in rows.values():
             row["rel_error_vs_best"] = abs(row["cost"] - BEST[inst.name]) / BEST[inst.name]
+            if not np.isfinite(row["rel_error_vs_best"]):
+                row["rel_error_vs_best"] = float("inf")
+            row["converged"] = converged(row)
         result["instances"][inst.name] = rows
+        result["comparison"][inst.name] = compare(rows)
     if progress:
         progress(len(insts), total, "rosenbrock")
     result["rosenbrock"] = {
@@ -284,6 +331,21 @@ def run(reps: int = 20, slow_reps: int = 3, ipopt_reps: int = 10, progress=None)
     if progress:
         progress(total, total, "done")
     return result
+
+
+def compare(rows: dict) -> dict:
+    """The project's SQP against the fastest converging reference solver of one instance:
+    {sqp_ms, sqp_converged, fastest_reference (None if no reference converged),
+    reference_ms, ratio = reference_ms / sqp_ms (> 1: the SQP is faster)}."""
+    refs = {s: r for s, r in rows.items() if s != "sqp" and r["converged"]}
+    sqp_ms = rows["sqp"]["median_ms"]
+    out = {"sqp_ms": sqp_ms, "sqp_converged": rows["sqp"]["converged"], "fastest_reference": None,
+           "reference_ms": None, "ratio": None}
+    if refs:
+        best = min(refs, key=lambda s: refs[s]["median_ms"])
+        out.update(fastest_reference=best, reference_ms=refs[best]["median_ms"],
+                   ratio=refs[best]["median_ms"] / sqp_ms)
+    return out
 
 
 def _table(res: dict):
@@ -305,6 +367,31 @@ def _table(res: dict):
     return t
 
 
+def _comparison_table(res: dict):
+    from rich.table import Table
+
+    t = Table(title="project SQP vs the fastest converging reference solver (same run, median ms)")
+    for col in ("instance", "sqp ms", "sqp converged", "fastest converging reference", "its ms", "ratio"):
+        t.add_column(col)
+    for name, c in res["comparison"].items():
+        ref = c["fastest_reference"]
+        t.add_row(name, f"{c['sqp_ms']:.2f}", "yes" if c["sqp_converged"] else "NO", ref or "none converged",
+                  "" if ref is None else f"{c['reference_ms']:.2f}",
+                  "" if ref is None else f"{c['ratio']:.1f}x")
+    return t
+
+
+def _finite(o):
+    """The result with NaN / inf floats as null (strict JSON; a diverged solver's cost)."""
+    if isinstance(o, dict):
+        return {k: _finite(v) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [_finite(v) for v in o]
+    if isinstance(o, float | np.floating) and not np.isfinite(o):
+        return None
+    return o
+
+
 def cmd_bench(a) -> int:
     from rich.console import Console
     from rich.progress import Progress
@@ -319,22 +406,25 @@ def cmd_bench(a) -> int:
     for msg in res["skipped"]:
         err.print(f"[yellow]skipped[/yellow] {msg}")
     err.print(_table(res))
+    err.print(_comparison_table(res))
     ref = res["reference_check"]
     err.print("reference values (J, x_p) max abs error: "
               + ", ".join(f"{k}: {max(v.values()):.1e}" for k, v in ref.items()))
     if a.json:
-        print(json.dumps(res, default=float))
+        print(json.dumps(_finite(res), default=float))
     return 0
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("bench", help="benchmarks")
     bs = p.add_subparsers(dest="bench", required=True)
-    m = bs.add_parser("mpc", help="MPC NLPs (mpc-benchmark.md): project SQP vs SLSQP vs CasADi+IPOPT")
+    m = bs.add_parser("mpc", help="MPC NLPs (mpc-benchmark.md): project SQP vs SLSQP, IPOPT, CasADi sqpmethod")
     m.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     m.add_argument("--repeats", type=int, default=20, help="solves per instance for the project SQP")
-    m.add_argument("--slow-repeats", type=int, default=3, help="solves per instance for SLSQP (slow)")
-    m.add_argument("--ipopt-repeats", type=int, default=10, help="solves per instance for IPOPT")
+    m.add_argument("--slow-repeats", type=int, default=1,
+                   help="solves per instance for SLSQP (finite differences: 0.4-2.6 s a solve)")
+    m.add_argument("--ipopt-repeats", type=int, default=10,
+                   help="solves per instance for each CasADi solver (at most; fewer when slow)")
     m.set_defaults(func=cmd_bench)
 
 

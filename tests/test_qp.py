@@ -79,3 +79,37 @@ def test_bad_input_raises(bad, match):
     args.update(bad)
     with pytest.raises(ValueError, match=match):
         solve_qp(args["H"], args["g"], lo=args["lo"], hi=args["hi"])
+
+
+def test_rank_deficient_working_set_gives_the_minimum_norm_kkt_solution():
+    """Equality rows linearly dependent (row 6 = 2 row 1 - row 4 / 2): the KKT matrix
+    of the first iteration is singular, so the compiled loop takes the minimum-norm solution.
+    Reference: numpy lstsq (SVD, minimum norm) of the same KKT system."""
+    from groundstation.mpc.qp import _active_set
+
+    rng = np.random.default_rng(7)
+    n = 20
+    M = rng.normal(size=(n, n))
+    H, g = M @ M.T + n * np.eye(n), rng.normal(size=n)
+    A = rng.normal(size=(6, n))
+    A[5] = 2.0 * A[0] - 0.5 * A[3]                       # rank 5
+    wide = np.full(n, 1e3)                                # no bound becomes active
+    x, side, W, lam, it, ok = _active_set(H, g, A, np.zeros(6), np.zeros((0, n)), np.zeros(0), -wide, wide,
+                                          np.zeros(n), np.zeros(n, np.int8), [], 10, 1e-10)
+    K = np.block([[H, A.T], [A, np.zeros((6, 6))]])
+    ref = np.linalg.lstsq(K, np.concatenate([-g, np.zeros(6)]), rcond=None)[0]
+    assert ok and it == 2                                 # one step to the optimum, one to confirm it
+    np.testing.assert_allclose(x, ref[:n], atol=1e-12)
+    np.testing.assert_allclose(lam, ref[n:], atol=1e-10)  # lam splits over the dependent rows as lstsq
+
+
+def test_compiled_loop_rejects_wrong_buffer_sizes():
+    from groundstation.mpc import _qpcore
+
+    n = 3
+    args = [np.eye(n).ravel(), np.zeros(n), np.zeros(0), np.zeros(0), np.zeros(0), -np.ones(n), np.ones(n),
+            np.zeros(n), np.zeros(n, np.int8), np.zeros(0, np.int64), np.zeros(0)]
+    _qpcore.active_set(*args, n, 0, 0, 0, 10, 1e-10)     # consistent sizes: runs
+    args[1] = np.zeros(n + 1)
+    with pytest.raises(ValueError, match="g has 32 bytes, expected 24"):
+        _qpcore.active_set(*args, n, 0, 0, 0, 10, 1e-10)

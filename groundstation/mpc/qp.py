@@ -33,6 +33,12 @@ from enum import Enum
 
 import numpy as np
 
+try:
+    from groundstation.mpc import _qpcore  # compiled by pip install -e . (scripts/setup.sh)
+except ImportError as exc:  # no fallback: the loop exists once, in C
+    raise ImportError("groundstation.mpc._qpcore is not built: run scripts/setup.sh "
+                      "(pip install -e . compiles groundstation/mpc/_qpcore.c)") from exc
+
 
 class QPStatus(Enum):
     OPTIMAL = "optimal"
@@ -83,110 +89,24 @@ def violation(x, A_eq, b_eq, A_in, b_in, lo, hi) -> float:
     return float(max(v))
 
 
-try:                                   # numpy's LU gufunc without the np.linalg.solve wrapper
-    from numpy.linalg import _umath_linalg as _ul  # (half the call overhead on these small systems)
-
-    def _lu_solve(K, rhs):
-        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            return _ul.solve1(K, rhs, signature="dd->d")  # NaN (no exception) if singular
-
-    _lu_solve(np.eye(2), np.ones(2))   # a private API: check it once here, not in the QP loop
-except (ImportError, AttributeError, TypeError, ValueError):  # pragma: no cover - other numpy builds
-    def _lu_solve(K, rhs):
-        return np.linalg.solve(K, rhs)
-
-
-def _solve_kkt(K, rhs):
-    try:
-        sol = _lu_solve(K, rhs)
-        if np.isfinite(sol).all():
-            return sol
-    except np.linalg.LinAlgError:
-        pass
-    return np.linalg.lstsq(K, rhs, rcond=None)[0]
-
-
 def _active_set(H, g, A_eq, b_eq, A_in, b_in, lo, hi, x, side, W_in, max_iter, tol):
-    """Phase-2 loop from a feasible x with initial working set (side, W_in)."""
-    n = x.size
-    ne = A_eq.shape[0]
-    x = x.copy()
-    side = side.copy()
-    W_in = list(W_in)
-    lam = np.zeros(ne + len(W_in))
-    gscale = 1.0 + np.max(np.abs(g), initial=0.0)
-    ni = A_in.shape[0]
-    it = 0
-    # per-iteration numpy overhead matters here (30-50 variables, hundreds of
-    # iterations per SQP solve): plain index arrays, no context managers
-    while it < max_iter:
-        it += 1
-        free = side == 0
-        idx = np.flatnonzero(free)
-        Aw = np.vstack([A_eq, A_in[W_in]]) if W_in else A_eq
-        nF, nW = idx.size, Aw.shape[0]
-        grad = H @ x + g
-        AwF = Aw[:, idx]
-        K = np.zeros((nF + nW, nF + nW))
-        K[:nF, :nF] = H[idx[:, None], idx]
-        K[:nF, nF:] = AwF.T
-        K[nF:, :nF] = AwF
-        rhs = np.zeros(nF + nW)
-        rhs[:nF] = -grad[idx]
-        sol = _solve_kkt(K, rhs)
-        p = np.zeros(n)
-        p[idx] = sol[:nF]
-        lam = sol[nF:]
-        pnorm = float(np.abs(p).max()) if n else 0.0
-        if pnorm <= tol * (1.0 + (float(np.abs(x).max()) if n else 0.0)):
-            # multipliers at x: inequality rows and bounds
-            r = grad + Aw.T @ lam
-            nu = -side * r
-            lam_in = lam[ne:]
-            jb = int(np.argmin(nu)) if n else 0
-            nub = nu[jb] if n else 0.0
-            ji = int(np.argmin(lam_in)) if lam_in.size else -1
-            lmi = lam_in[ji] if lam_in.size else 0.0
-            thr = -tol * gscale
-            if nub >= thr and lmi >= thr:
-                return x, side, W_in, lam, it, True
-            if nub <= lmi:
-                side[jb] = 0
-            else:
-                W_in.pop(ji)
-            continue
-        # ratio test over free variables and inactive inequality rows (every
-        # divisor below is > 0: p > 0, p < 0, A_in p > 1e-14 |p| with |p| > 0);
-        # p = 0 on fixed variables, so pF != 0 selects the moving free ones
-        alpha, block = 1.0, None
-        pF = sol[:nF]
-        mv = pF != 0.0
-        if mv.any():
-            im, pm = idx[mv], pF[mv]
-            pos = pm > 0
-            ra = (np.where(pos, hi[im], lo[im]) - x[im]) / pm     # +inf for an infinite bound
-            k = int(np.argmin(ra))
-            if ra[k] < alpha:
-                alpha, block = max(float(ra[k]), 0.0), ("b", int(im[k]), 1 if pos[k] else -1)
-        if ni:
-            inact = np.ones(ni, bool)
-            inact[W_in] = False
-            ap = A_in @ p
-            cand = np.flatnonzero(inact & (ap > 1e-14 * pnorm))
-            if cand.size:
-                ra = (b_in[cand] - A_in[cand] @ x) / ap[cand]
-                k = int(np.argmin(ra))
-                if ra[k] < alpha:
-                    alpha, block = max(ra[k], 0.0), ("i", int(cand[k]), 0)
-        x = x + alpha * p
-        if block is not None:
-            kind, j, s = block
-            if kind == "b":
-                side[j] = s
-                x[j] = hi[j] if s > 0 else lo[j]
-            else:
-                W_in.append(j)
-    return x, side, W_in, lam, it, False
+    """Phase-2 loop from a feasible x with initial working set (side, W_in); the loop
+    itself is compiled (_qpcore.c: per iteration the KKT system on the free variables
+    by LU with partial pivoting, the minimum-norm least-squares solution if it is
+    singular, then the multiplier or ratio test of the module docstring).
+    Returns (x, side, W_in, lam, iterations, optimal)."""
+    n, ne, ni = x.size, A_eq.shape[0], A_in.shape[0]
+    x = np.array(x, dtype=float)
+    side = np.array(side, dtype=np.int8)
+    W = np.zeros(ni, dtype=np.int64)
+    W[:len(W_in)] = W_in
+    lam = np.zeros(ne + ni)
+    f64 = np.ascontiguousarray
+    it, ok, nW, nlam = _qpcore.active_set(f64(H, dtype=float), f64(g, dtype=float), f64(A_eq, dtype=float),
+                                          f64(A_in, dtype=float), f64(b_in, dtype=float), f64(lo, dtype=float),
+                                          f64(hi, dtype=float), x, side, W, lam, n, ne, ni, len(W_in),
+                                          int(max_iter), float(tol))
+    return x, side, W[:nW].tolist(), lam[:nlam], it, bool(ok)
 
 
 def _check(H, g, A_eq, b_eq, A_in, b_in, lo, hi):
