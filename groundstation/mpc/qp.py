@@ -28,16 +28,16 @@ alpha = min(1, ratio to the nearest blocking bound/inequality), add it.
 
 from __future__ import annotations
 
+import importlib.util
 from dataclasses import dataclass, field
 from enum import Enum
 
 import numpy as np
 
-try:
-    from groundstation.mpc import _qpcore  # compiled by pip install -e . (scripts/setup.sh)
-except ImportError as exc:  # no fallback: the loop exists once, in C
+if importlib.util.find_spec("groundstation.mpc._qpcore") is None:   # no fallback: the loop exists once, in C
     raise ImportError("groundstation.mpc._qpcore is not built: run scripts/setup.sh "
-                      "(pip install -e . compiles groundstation/mpc/_qpcore.c)") from exc
+                      "(pip install -e . compiles groundstation/mpc/_qpcore.c)")
+from groundstation.mpc import _qpcore  # noqa: E402  (compiled by pip install -e . / scripts/setup.sh)
 
 
 class QPStatus(Enum):
