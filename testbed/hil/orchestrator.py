@@ -211,103 +211,45 @@ def _forge_unsigned_schedule(sat_port: int, vehicle, k_start: int) -> None:
 
 
 def run_hil(sc: Scenario, out: Path, progress=None, wall_timeout_s: float | None = None) -> dict:
-    """Fly scenario ``sc`` with separate processes; return the run summary (also out/summary.json)."""
-    from protocol.bus import KEY_INJECT, open_zenoh, put_json
-    from protocol.mavlink import write_key_file
+    """Fly scenario ``sc`` with separate processes; return the run summary (also out/summary.json).
+
+    Steps: prepare the output folder and link key; open the run's Zenoh router; start the
+    plant and the relay; start the ground station and the satellite on the ports they
+    report; release the plant's start barrier; supervise until the plant ends."""
+    from protocol.bus import open_zenoh
     from sim_plant.maneuvers import maneuver
     from sim_plant.vehicle import load_vehicle
 
     sat_prog = satellite_program(sc.satellite.kind)
     v = load_vehicle(sc.vehicle)
     x0, x_ref = maneuver(v.dof, sc.maneuver)
-    out.mkdir(parents=True, exist_ok=True)
-    logs = out / "logs"
-    logs.mkdir(exist_ok=True)
-    for stale in ("ground_state.json", "plant.ready", "relay.ready", "ground.ready", "sat.ready", "start"):
-        (out / stale).unlink(missing_ok=True)
-    key_file = out / "link.key"
-    if not key_file.exists():
-        write_key_file(key_file)
-    zport = free_port()
-    zep = f"tcp/127.0.0.1:{zport}"
+    key_file = _prepare_out(out)
+    zep = f"tcp/127.0.0.1:{free_port()}"
     z = open_zenoh(listen=[zep], mode="router")
     print(f"tfr-hil run: {sc.name} -> {out}; live view: tfr-hil monitor --zenoh-connect {zep}",
           file=sys.stderr, flush=True)
-    pg = ProcessGroup(logs)
+    pg = ProcessGroup(out / "logs")
     rec = None
     c = 4 if v.dof == 6 else 2
-    wall_timeout_s = wall_timeout_s or max(600.0, 20.0 * sc.duration_s)
-    started = time.monotonic()
-    fired: set[int] = set()
-    restarts: list[float] = []
     try:
         rec = Recorder(z, out / "timeline.jsonl", progress)
-        plant_cmd = [PY, "-m", "sim_plant.process", "--vehicle", sc.vehicle,
-                     "--x0=" + ",".join(repr(float(x)) for x in x0), "--duration", str(sc.duration_s),
-                     "--seed", str(sc.seed), "--clock", sc.clock.mode,
-                     "--factor", str(1.0 if sc.clock.mode == "realtime" else sc.clock.factor),
-                     "--zenoh-connect", zep, "--ready-file", str(out / "plant.ready"), "--out", str(out),
-                     "--start-file", str(out / "start"), "--require", "relay,ground"]
-        plant_cmd += ["--noise"] * sc.noise + ["--truth-errors"] * sc.truth_errors
-        for f in sc.failures:
-            plant_cmd += ["--failure", json.dumps({"thruster": f.thruster, "mode": f.mode,
-                                                   "start_time_s": f.start_time_s, "thrust_factor": f.thrust_factor})]
-        pg.start("plant", plant_cmd)
+        pg.start("plant", _plant_argv(sc, out, x0, zep))
         gport = free_udp_port()
         pg.start("relay", [PY, "-m", "testbed.hil.relay", "--config", json.dumps(sc.link_json()),
                            "--seed", str(sc.seed), "--period", str(v.period), "--zenoh-connect", zep,
                            "--peer-b", str(gport), "--out", str(out), "--ready-file", str(out / "relay.ready")])
         plant = _wait_file(out / "plant.ready", pg, "plant")
         relay = _wait_file(out / "relay.ready", pg, "relay")
-        factor = None if sc.clock.mode == "lockstep" else (1.0 if sc.clock.mode == "realtime" else sc.clock.factor)
-        gs_cmd = [PY, "-m", "groundstation.daemon", "--vehicle", sc.vehicle,
-                  "--target=" + ",".join(repr(float(x)) for x in x_ref[: 3 if v.dof == 6 else 2]),
-                  "--compute-time", str(sc.controller.compute_time_s), "--margin", str(sc.controller.margin_s),
-                  "--attitude-error", sc.controller.attitude_error, "--mpc", json.dumps(sc.controller.mpc),
-                  "--mpc-variant", sc.controller.mpc_variant,
-                  "--port", str(gport), "--mav-peer", str(relay["port_b"]), "--key", str(key_file),
-                  "--zenoh-connect", zep, "--state", str(out / "ground_state.json"), "--out", str(out),
-                  "--ready-file", str(out / "ground.ready")]
-        gs_cmd += ["--no-prediction"] * (not sc.controller.prediction)
-        gs_cmd += ["--realtime-factor", str(factor)] if factor else []
+        gs_cmd = _ground_argv(sc, out, v, x_ref, gport, relay["port_b"], key_file, zep)
         pg.start("ground", gs_cmd)
-        sat_cmd = [*sat_prog, "--vehicle", sc.vehicle, "--can", plant["pty"],
-                   "--mav-peer", str(relay["port_a"]), "--key", str(key_file), "--update-factor", str(c),
-                   "--link-timeout", str(sc.satellite.link_timeout_s), "--safe-mode", sc.satellite.safe_mode,
-                   "--out", str(out), "--ready-file", str(out / "sat.ready")]
-        if sc.satellite.hold_periods:
-            sat_cmd += ["--hold-periods", str(sc.satellite.hold_periods)]
-        pg.start("satellite", sat_cmd)
+        pg.start("satellite", [*sat_prog, *_satellite_args(sc, out, plant["pty"], relay["port_a"], key_file, c)])
         _wait_file(out / "ground.ready", pg, "ground")
         sat = _wait_file(out / "sat.ready", pg, "satellite")
         # The plant itself waits (bounded) for the relay's and ground's liveliness tokens
         # before period 0 (--require), so no start-up race can fly a run without them.
         (out / "start").write_text("go")
-        wall0 = time.monotonic()
-        plant_p = pg.children["plant"].proc
-        while plant_p.poll() is None:
-            time.sleep(0.02)
-            t = rec.t_sim
-            for i, ev in enumerate(sc.events):
-                if i in fired or t < ev.at_s:
-                    continue
-                fired.add(i)
-                _fire(ev, pg, gs_cmd, z, sat["port"], v, int(t / v.period) + c, KEY_INJECT, put_json, rec)
-                if ev.type == "kill-ground" and ev.restart:
-                    restarts.append(ev.at_s + ev.down_s)
-            if restarts and t >= restarts[0]:
-                restarts.pop(0)
-                rec.events.append({"type": "orchestrator:restart-ground", "t": t})
-                pg.start("ground", gs_cmd)
-            for name in ("satellite", "relay"):
-                if pg.children[name].proc.poll() not in (None, 0):
-                    raise HilError(f"{name} exited (code {pg.children[name].proc.returncode}) "
-                                   f"at t = {t:g} s:\n{pg.tail(name)}")
-            if time.monotonic() - started > wall_timeout_s:
-                raise HilError(f"run exceeded {wall_timeout_s:g} s wall at t = {t:g} s")
-        wall = time.monotonic() - wall0
-        if plant_p.returncode != 0:
-            raise HilError(f"plant exited with code {plant_p.returncode}:\n{pg.tail('plant')}")
+        wall = _supervise(sc, pg, rec, z, gs_cmd, sat["port"], v, c,
+                          wall_timeout_s or max(600.0, 20.0 * sc.duration_s))
         time.sleep(0.3)  # last relay/ground samples
     finally:
         pg.stop_all()
@@ -315,6 +257,97 @@ def run_hil(sc: Scenario, out: Path, progress=None, wall_timeout_s: float | None
             rec.close()
         z.close()
     return summarize(sc, out, rec, wall)
+
+
+def _prepare_out(out: Path) -> Path:
+    """Create the output folder, clear the previous run's hand-shake files; return the link key path
+    (a new random key unless one is there)."""
+    from protocol.mavlink import write_key_file
+
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "logs").mkdir(exist_ok=True)
+    for stale in ("ground_state.json", "plant.ready", "relay.ready", "ground.ready", "sat.ready", "start"):
+        (out / stale).unlink(missing_ok=True)
+    key_file = out / "link.key"
+    if not key_file.exists():
+        write_key_file(key_file)
+    return key_file
+
+
+def _plant_argv(sc: Scenario, out: Path, x0, zep: str) -> list[str]:
+    argv = [PY, "-m", "sim_plant.process", "--vehicle", sc.vehicle,
+            "--x0=" + ",".join(repr(float(x)) for x in x0), "--duration", str(sc.duration_s),
+            "--seed", str(sc.seed), "--clock", sc.clock.mode,
+            "--factor", str(1.0 if sc.clock.mode == "realtime" else sc.clock.factor),
+            "--zenoh-connect", zep, "--ready-file", str(out / "plant.ready"), "--out", str(out),
+            "--start-file", str(out / "start"), "--require", "relay,ground"]
+    argv += ["--noise"] * sc.noise + ["--truth-errors"] * sc.truth_errors
+    for f in sc.failures:
+        argv += ["--failure", json.dumps({"thruster": f.thruster, "mode": f.mode,
+                                          "start_time_s": f.start_time_s, "thrust_factor": f.thrust_factor})]
+    return argv
+
+
+def _ground_argv(sc: Scenario, out: Path, v, x_ref, port: int, mav_peer: int, key_file: Path, zep: str) -> list[str]:
+    factor = None if sc.clock.mode == "lockstep" else (1.0 if sc.clock.mode == "realtime" else sc.clock.factor)
+    argv = [PY, "-m", "groundstation.daemon", "--vehicle", sc.vehicle,
+            "--target=" + ",".join(repr(float(x)) for x in x_ref[: 3 if v.dof == 6 else 2]),
+            "--compute-time", str(sc.controller.compute_time_s), "--margin", str(sc.controller.margin_s),
+            "--attitude-error", sc.controller.attitude_error, "--mpc", json.dumps(sc.controller.mpc),
+            "--mpc-variant", sc.controller.mpc_variant,
+            "--port", str(port), "--mav-peer", str(mav_peer), "--key", str(key_file),
+            "--zenoh-connect", zep, "--state", str(out / "ground_state.json"), "--out", str(out),
+            "--ready-file", str(out / "ground.ready")]
+    argv += ["--no-prediction"] * (not sc.controller.prediction)
+    argv += ["--realtime-factor", str(factor)] if factor else []
+    return argv
+
+
+def _satellite_args(sc: Scenario, out: Path, can_pty: str, mav_peer: int, key_file: Path, c: int) -> list[str]:
+    args = ["--vehicle", sc.vehicle, "--can", can_pty,
+            "--mav-peer", str(mav_peer), "--key", str(key_file), "--update-factor", str(c),
+            "--link-timeout", str(sc.satellite.link_timeout_s), "--safe-mode", sc.satellite.safe_mode,
+            "--out", str(out), "--ready-file", str(out / "sat.ready")]
+    if sc.satellite.hold_periods:
+        args += ["--hold-periods", str(sc.satellite.hold_periods)]
+    return args
+
+
+def _supervise(sc: Scenario, pg: ProcessGroup, rec: Recorder, z, gs_cmd, sat_port: int, v, c: int,
+               wall_timeout_s: float) -> float:
+    """Watch the run until the plant exits: fire the scenario's events, restart a killed ground
+    station when its event says so, stop on a crashed process or the wall limit. Returns the
+    wall time [s] of the flight."""
+    from protocol.bus import KEY_INJECT, put_json
+
+    started = wall0 = time.monotonic()
+    fired: set[int] = set()
+    restarts: list[float] = []
+    plant_p = pg.children["plant"].proc
+    while plant_p.poll() is None:
+        time.sleep(0.02)
+        t = rec.t_sim
+        for i, ev in enumerate(sc.events):
+            if i in fired or t < ev.at_s:
+                continue
+            fired.add(i)
+            _fire(ev, pg, gs_cmd, z, sat_port, v, int(t / v.period) + c, KEY_INJECT, put_json, rec)
+            if ev.type == "kill-ground" and ev.restart:
+                restarts.append(ev.at_s + ev.down_s)
+        if restarts and t >= restarts[0]:
+            restarts.pop(0)
+            rec.events.append({"type": "orchestrator:restart-ground", "t": t})
+            pg.start("ground", gs_cmd)
+        for name in ("satellite", "relay"):
+            if pg.children[name].proc.poll() not in (None, 0):
+                raise HilError(f"{name} exited (code {pg.children[name].proc.returncode}) "
+                               f"at t = {t:g} s:\n{pg.tail(name)}")
+        if time.monotonic() - started > wall_timeout_s:
+            raise HilError(f"run exceeded {wall_timeout_s:g} s wall at t = {t:g} s")
+    wall = time.monotonic() - wall0
+    if plant_p.returncode != 0:
+        raise HilError(f"plant exited with code {plant_p.returncode}:\n{pg.tail('plant')}")
+    return wall
 
 
 def _fire(ev, pg, gs_cmd, z, sat_port, v, k_next, key_inject, put_json, rec) -> None:
