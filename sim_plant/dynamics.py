@@ -141,7 +141,11 @@ def f(t: float, x: np.ndarray, u: np.ndarray, p: RigidBodyParams) -> np.ndarray:
                                -w1*q1 - w2*q2 - w3*q3])
         J = p.inertia
         Jw = J * w
-        wdot = (p.L @ u - np.cross(w, Jw)) / J
+        h1, h2, h3 = Jw
+        # w x (J w) written out: the same products and differences as np.cross, without
+        # its per-call axis handling (np.cross was a quarter of a 300 s closed-loop run)
+        wxJw = np.array([w2*h3 - w3*h2, w3*h1 - w1*h3, w1*h2 - w2*h1])
+        wdot = (p.L @ u - wxJw) / J
         return np.concatenate([x[3:6], vdot, qdot, wdot])
     th = x[4]
     c, s = np.cos(th), np.sin(th)

@@ -97,22 +97,38 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _subcommand_hooks():
-    """Subcommands contributed by other modules: each exposes add_parser(subparsers).
+# Subcommands contributed by other modules (each exposes add_parser(subparsers)), by the
+# command names they register. Only the module of the command being run is imported
+# (``tfr-hil sim`` loads no solver, symbolic algebra or Zenoh: measured with
+# ``python -X importtime``); help and unknown commands import them all, to list them.
+_COMMAND_MODULES = {
+    "bench": "testbed.bench",
+    "analyze": "groundstation.analysis.cli",
+    **dict.fromkeys(("run", "plant", "satellite", "groundstation", "relay", "monitor"), "testbed.hil.cli"),
+    **dict.fromkeys(("campaign", "report"), "testbed.campaign"),
+}
 
-    The modules are imported here, but each imports its heavy dependencies only inside
-    the command it runs, so that ``tfr-hil sim`` loads no solver or symbolic algebra."""
+
+def _subcommand_hooks(argv: list[str]):
+    """add_parser functions of the modules the command line needs (``_COMMAND_MODULES``)."""
     import importlib
 
-    return [importlib.import_module(mod).add_parser
-            for mod in ("testbed.bench", "groundstation.analysis.cli", "testbed.hil.cli", "testbed.campaign")]
+    cmd = next((w for w in argv if not w.startswith("-")), None)
+    if cmd == "sim":
+        mods: list[str] = []
+    elif cmd in _COMMAND_MODULES:
+        mods = [_COMMAND_MODULES[cmd]]
+    else:
+        mods = list(dict.fromkeys(_COMMAND_MODULES.values()))
+    return [importlib.import_module(mod).add_parser for mod in mods]
 
 
 _HOOKS: list = []
 
 
 def main(argv: list[str] | None = None) -> int:
-    _HOOKS[:] = _subcommand_hooks()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    _HOOKS[:] = _subcommand_hooks(argv)
     a = build_parser().parse_args(argv)
     try:
         return a.func(a)

@@ -1,5 +1,7 @@
 """bench mpc: solvers of one instance are timed in interleaved rounds."""
 
+import pytest
+
 from testbed.bench import _interleaved
 
 
@@ -17,3 +19,45 @@ def test_interleaved_rounds_alternate_solvers_and_count_repeats():
     assert {s: r["repeats"] for s, r in rows.items()} == {"a": 3, "b": 1, "c": 2}
     assert rows["a"]["cost"] == 6.0 and rows["b"]["cost"] == 2.0   # the last call's result
     assert all(0.0 <= r["median_ms"] <= r["p95_ms"] for r in rows.values())
+
+
+def test_b_ii_controls_with_cost_407_are_a_feasible_kkt_point_below_the_listed_optimum():
+    """An earlier note reported a B_ii optimum of 407.504 below the benchmark's 411.452.
+    The controls (tests/data/b_ii_cost_407.json, reproduced with the BFGS SQP from U = 0)
+    evaluated on the benchmark's model: J and the terminal residual as CasADi's graph of
+    the same NLP gives them, inside the failure box, and a KKT point (the exact-Hessian
+    SQP started there confirms optimality in one iteration, IPOPT converged from there)."""
+    import json
+    from pathlib import Path
+
+    import numpy as np
+
+    from testbed.bench import BEST, instances
+
+    data = json.loads((Path(__file__).parent / "data" / "b_ii_cost_407.json").read_text())
+    inst = next(i for i in instances() if i.name == "B_ii")
+    pr = inst.problem
+    U = np.array(data["U_N"])
+    assert np.all(U >= pr.lo) and np.all(U <= pr.hi) and np.all(U[:, 1] >= 0.0)
+    r, _, c, _, _ = pr.model(inst.x0, inst.x_ref).evaluate(U.ravel() / pr.umax, False)
+    ref = data["casadi_evaluation"]
+    assert float(r @ r) == pytest.approx(ref["J"], rel=1e-10)
+    assert np.max(np.abs(c)) <= 1e-9 and np.max(np.abs(c)) == pytest.approx(ref["max_abs_e_p"], rel=1e-2)
+    assert float(r @ r) < BEST["B_ii"] - 3.9                   # 407.504 vs the listed 411.452
+    res = pr.solve(inst.x0, inst.x_ref, warm_start=U)
+    assert res.status.value == "converged" and res.iterations <= 1
+    assert res.cost == pytest.approx(data["ipopt_from_here"]["J"], rel=1e-8)
+
+
+def test_comparison_picks_the_fastest_converging_reference():
+    from testbed.bench import compare, converged
+
+    def row(ms, viol=1e-12, rel=1e-8):
+        r = {"median_ms": ms, "max_violation": viol, "rel_error_vs_best": rel}
+        r["converged"] = converged(r)
+        return r
+    rows = {"sqp": row(2.0), "a": row(1.0, viol=1e-3), "b": row(3.0), "c": row(0.5, rel=0.2), "d": row(4.0)}
+    c = compare(rows)
+    # a is infeasible, c at another local optimum: b is the fastest reference that converged
+    assert (c["fastest_reference"], c["reference_ms"], c["ratio"], c["sqp_converged"]) == ("b", 3.0, 1.5, True)
+    assert compare({"sqp": row(2.0), "a": row(1.0, viol=1.0)})["fastest_reference"] is None
