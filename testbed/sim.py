@@ -21,8 +21,6 @@ import numpy as np
 
 from groundstation.mpc.controller import make_mpc
 from satellite_fw.gnc import registry as baseline
-from satellite_fw.gnc.allocation import MixingAllocator
-from satellite_fw.gnc.pd import PDController
 from sim_plant.maneuvers import maneuver
 from sim_plant.plant import Plant, PlantConfig
 from sim_plant.thrusters import ThrusterFailure
@@ -78,13 +76,9 @@ class SimOptions:
 ESTIMATORS = ("truth", "kf")
 
 
-def _pd_mix(vehicle, mask, x_ref, opts):
-    return PDController(vehicle, MixingAllocator(vehicle, mask), x_ref, name="pd-mix")
-
-
 ControllerFactory = Callable[[Vehicle, np.ndarray, np.ndarray, SimOptions], object]
 CONTROLLERS: dict[str, ControllerFactory] = {
-    "pd-mix": _pd_mix,
+    "pd-mix": baseline.pd_mix,
     "pd-pinv": baseline.pd_pinv,
     "pd-active-set": baseline.pd_active_set,
     "pd-active-set-weighted": baseline.pd_active_set_weighted,

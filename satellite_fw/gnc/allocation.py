@@ -31,6 +31,11 @@ from sim_plant.vehicle import Vehicle
 #: Thesis 6.1.2 tuned weighting: 0.95 on each torque, 0.05 on each force.
 TUNED_WEIGHTS_6DOF = (0.05, 0.05, 0.05, 0.95, 0.95, 0.95)
 
+#: Pseudoinverse cutoff of the redistributed pseudoinverse: singular values <= PINV_RCOND * sigma_max
+#: count as zero. Well above rounding (an exactly rank-deficient B_c has "zero" singular values of
+#: ~1e-16 sigma_max, which numpy's default 1e-15 may or may not drop), far below any real direction.
+PINV_RCOND = 1e-10
+
 
 @dataclass(frozen=True)
 class Allocation:
@@ -121,7 +126,7 @@ class RedistributedPinvAllocator(Allocator):
         wc = w.copy()
         tol = 1e-12 * self.umax
         for npass in range(1, self.Bt.shape[1] + 2):
-            u = np.linalg.pinv(Bc) @ wc
+            u = np.linalg.pinv(Bc, rcond=PINV_RCOND) @ wc
             viol = ~fixed & ((u < lo - tol) | (u > hi + tol))
             if not viol.any():
                 u[fixed] = 0.0

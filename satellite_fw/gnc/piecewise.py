@@ -141,7 +141,9 @@ def _align(a1, a2, e, d) -> list[tuple[float, float]]:
         return []
     phi, dev = np.arctan2(B, A), np.arccos(np.clip(c / R, -1.0, 1.0))
     out = []
-    for beta in {phi + dev, phi - dev}:
+    # Roots in a fixed order (phi + dev first), one root when they coincide: the C port
+    # (src/piecewise.c) visits them in the same order, so ties in the cost resolve alike.
+    for beta in (phi + dev,) if dev == 0.0 else (phi + dev, phi - dev):
         beta = (beta + np.pi) % (2 * np.pi) - np.pi
         v = e * np.cos(beta) + np.cross(a2, e) * np.sin(beta) + a2 * (a2 @ e) * (1 - np.cos(beta))
         vp, dp = v - a1 * (a1 @ v), d - a1 * (a1 @ d)

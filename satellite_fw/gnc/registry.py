@@ -1,14 +1,21 @@
-"""Controller factories of the baseline techniques for ``testbed.sim.CONTROLLERS``.
+"""Controller factories of the baseline techniques for ``testbed.sim.CONTROLLERS``, and the
+on-board controllers the satellite flies when the ground selects one (``ONBOARD``).
 
 Each factory is ``(vehicle, mask, x_ref, options) -> controller`` with
 ``controller.step(k, t, x) -> per-thruster forces [N]`` (sim.py's contract).
+``onboard(name, vehicle, mask, x_start, x_goal)`` builds the on-board one by its dialect name
+(TFR_CONTROLLER, protocol/tfr.xml; the C port is satellite_fw/src/onboard.c): the piecewise
+planner plans from ``x_start``, the PD laws hold ``x_goal``.
 """
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 from satellite_fw.gnc.allocation import (
     TUNED_WEIGHTS_6DOF,
     ActiveSetAllocator,
+    MixingAllocator,
     RedistributedPinvAllocator,
 )
 from satellite_fw.gnc.pd import PDController
@@ -17,6 +24,11 @@ from satellite_fw.gnc.pd import PDController
 def tuned_weights(vehicle) -> tuple[float, ...]:
     """Thesis 6.1.2 weighting, 0.95 per torque row and 0.05 per force row, for either vehicle."""
     return TUNED_WEIGHTS_6DOF if vehicle.dof == 6 else (0.05, 0.05, 0.95)
+
+
+def pd_mix(vehicle, mask, x_ref, opts):
+    """PD + precomputed mixing matrix, failure-unaware (the SPHERES baseline, Figs 6-3, 6-11, 6-12)."""
+    return PDController(vehicle, MixingAllocator(vehicle, mask), x_ref, name="pd-mix")
 
 
 def pd_pinv(vehicle, mask, x_ref, opts):
@@ -43,3 +55,22 @@ def piecewise(vehicle, mask, x_ref, opts):
 
     x0, goal = maneuver(vehicle.dof, opts.maneuver)
     return PiecewiseController(vehicle, mask, x0, goal if x_ref is None else x_ref)
+
+
+#: Dialect numbers of the on-board controllers (TFR_CONTROLLER in protocol/tfr.xml; 0 = the ground MPC).
+ONBOARD: dict[str, int] = {"mpc": 0, "pd-mix": 1, "pd-pinv": 2, "pd-active-set": 3,
+                           "pd-active-set-weighted": 4, "piecewise": 5}
+_FACTORIES = {"pd-mix": pd_mix, "pd-pinv": pd_pinv, "pd-active-set": pd_active_set,
+              "pd-active-set-weighted": pd_active_set_weighted}
+
+
+def onboard(name: str, vehicle, mask, x_start, x_goal):
+    """The on-board controller ``name`` (an ONBOARD key other than "mpc"); ValueError if unknown or if
+    the piecewise planner cannot plan for the mask."""
+    if name == "piecewise":
+        from satellite_fw.gnc.piecewise import PiecewiseController
+
+        return PiecewiseController(vehicle, mask, x_start, x_goal)
+    if name not in _FACTORIES:
+        raise ValueError(f"unknown on-board controller {name!r}: choose one of {sorted(_FACTORIES) + ['piecewise']}")
+    return _FACTORIES[name](vehicle, mask, x_goal, SimpleNamespace())

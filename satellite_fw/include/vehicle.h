@@ -40,6 +40,8 @@ struct tfr_vehicle {
     double est_sigma_r_m;        /**< estimator position noise 1-sigma (EstimatorConfig) */
     double est_accel_psd;        /**< white-acceleration spectral density [m^2/s^3] */
     double est_v0_sigma_m_s;     /**< initial velocity uncertainty */
+    double mix[TFR_MAX_PAIRS][6];/**< mixing matrix pinv([D; L]) (n_pairs x wrench rows), allocation.py */
+    double tuned_weights[6];     /**< thesis 6.1.2 allocation weights per wrench row (registry.tuned_weights) */
 };
 
 extern const struct tfr_vehicle tfr_vehicles[];

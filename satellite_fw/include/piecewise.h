@@ -1,0 +1,75 @@
+/**
+ * @file piecewise.h
+ * @brief Piecewise trajectory planner and its leg logic (port of satellite_fw/gnc/piecewise.py,
+ *        thesis 4.3.1 / 6.1.3): rotate, rotate, translate, rotate, rotate (3DOF: rotate, translate, rotate).
+ *
+ * Capability: a body wrench axis is available when the thrusters outside the mask produce a pure
+ * wrench along it both ways (cone test with bls.h). The plan needs two torque axes and one force axis
+ * (3DOF: one and one); the angles (alpha, beta) solve R_a1(alpha) R_a2(beta) e_f = C0 d over every
+ * ordered torque pair, force axis, sign and root, smallest |alpha| + |beta| first. Each leg is tracked
+ * by the PD laws (pd.h) with the active-set allocator (W = I), the wrench restricted to the available
+ * axes and each body force clipped to force_fraction of that axis's pure-force capacity. A non-final leg
+ * ends (one per period) when its errors are inside the LegTolerances (tfr_gnc). Pure, fixed memory.
+ */
+#ifndef TFR_PIECEWISE_H
+#define TFR_PIECEWISE_H
+
+#include <stdbool.h>
+#include <stdint.h>
+
+#include "alloc.h"
+#include "pd.h"
+#include "vehicle.h"
+
+#define PW_MAX_LEGS 5
+
+enum pw_leg_kind { PW_ROTATE = 0, PW_TRANSLATE = 1 };
+
+struct pw_capability {
+    int n_force, force_axes[3];    /**< body force axes available both ways (0 = x) */
+    int n_torque, torque_axes[3];  /**< body torque axes available both ways (3DOF: [0] = z) */
+};
+
+struct pw_leg {
+    enum pw_leg_kind kind;
+    int axis;                      /**< body axis, 0-based (3DOF rotations: 2 = z) */
+    double angle;                  /**< rotation [rad] (0 for the translation) */
+    double x_ref[TFR_STATE_MAX];   /**< absolute reference state of the leg */
+};
+
+struct pw_plan {
+    struct pw_capability cap;
+    int force_axis, force_sign;
+    int n_legs;
+    struct pw_leg legs[PW_MAX_LEGS];
+    bool rows[PD_MAX_WRENCH];      /**< wrench rows the tracker may command */
+};
+
+struct piecewise {
+    const struct tfr_vehicle *v;
+    struct pw_plan plan;
+    double f_lim[3];               /**< [N] per body force axis */
+    struct pd pd;
+    struct alloc alloc;
+    int leg;                       /**< current leg index */
+    double leg_start_s[PW_MAX_LEGS];
+};
+
+/** Available pure-wrench axes for a failure mask. */
+void pw_capability(const struct tfr_vehicle *v, uint16_t mask, struct pw_capability *cap);
+/** Largest pure body force [N] along +axis and -axis (the smaller), by 40 bisection steps. */
+double pw_pure_force_capacity(const struct tfr_vehicle *v, uint16_t mask, int axis);
+/**
+ * Plan from rest state x0 to rest state x_goal. -TFR_EINVAL if the mask leaves too few axes (not
+ * plannable) or (6DOF) the goal attitude differs from the start attitude; -TFR_ERANGE on a non-finite state.
+ */
+int pw_plan(const struct tfr_vehicle *v, uint16_t mask, const double *x0, const double *x_goal, struct pw_plan *plan);
+/** Plan and set up the tracker (force_fraction from tfr_gnc); errors as pw_plan. */
+int piecewise_init(struct piecewise *pw, const struct tfr_vehicle *v, uint16_t mask, const double *x0,
+                   const double *x_goal);
+/** Forces f[n_thrusters] [N] for period k (time t [s]) at state estimate x. */
+int piecewise_step(struct piecewise *pw, int64_t k, double t, const double *x, double *f);
+/** "rotate -45.0 deg about body x" | "translate along body z" into buf. */
+int pw_leg_label(const struct pw_leg *leg, char *buf, int cap);
+
+#endif

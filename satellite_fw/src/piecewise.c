@@ -1,0 +1,328 @@
+/* Piecewise trajectory planner and leg logic (piecewise.h; port of satellite_fw/gnc/piecewise.py). */
+#include "piecewise.h"
+
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+
+#include "bls.h"
+#include "tfr_err.h"
+
+#define TFR_PI 3.14159265358979323846
+#define DEG (180.0 / TFR_PI) /* numpy.degrees: x * (180 / pi) */
+
+static double dot3(const double *a, const double *b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+static double norm3(const double *a) { return sqrt(dot3(a, a)); }
+static void cross3(const double *a, const double *b, double *c)
+{
+    c[0] = a[1] * b[2] - a[2] * b[1];
+    c[1] = a[2] * b[0] - a[0] * b[2];
+    c[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+/* Scalar-last product a (x) b = [a4 bv + b4 av - av x bv; a4 b4 - av . bv] (sim_plant.dynamics.qmul). */
+static void qmul(const double *a, const double *b, double *out)
+{
+    double c[3], r[4];
+    cross3(a, b, c);
+    for (int i = 0; i < 3; i++) r[i] = a[3] * b[i] + b[3] * a[i] - c[i];
+    r[3] = a[3] * b[3] - dot3(a, b);
+    memcpy(out, r, sizeof r);
+}
+
+/* Rotation angle between two attitudes [deg] in [0, 180] (sim_plant.dynamics.attitude_error_deg). */
+static double attitude_error_deg(const struct tfr_vehicle *v, const double *x, const double *r)
+{
+    if (v->dof == 6) {
+        const double *a = &x[6], *q = &r[6];
+        double ac[4] = {-a[0], -a[1], -a[2], a[3]}, qe[4];
+        qmul(q, ac, qe);
+        double s = sqrt(dot3(a, a) + a[3] * a[3]) * sqrt(dot3(q, q) + q[3] * q[3]);
+        for (int i = 0; i < 4; i++) qe[i] /= s;
+        return 2.0 * atan2(norm3(qe), fabs(qe[3])) * DEG;
+    }
+    double d = pd_pymod(r[4] - x[4] + TFR_PI, 2 * TFR_PI) - TFR_PI;
+    return fabs(d * DEG);
+}
+
+/* Cone-membership test: min |B u - target|, 0 <= u <= hi, is at most tol (a.A = B_t: W = I). */
+static bool attainable(const struct alloc *a, const double *target, const double *hi, double tol)
+{
+    double u[BLS_MAX_COLS], lo[BLS_MAX_COLS] = {0};
+    bls_solve(a->A, a->rows, a->n, target, lo, hi, u, NULL);
+    double res = 0.0;
+    for (int r = 0; r < a->rows; r++) {
+        double s = 0.0;
+        for (int i = 0; i < a->n; i++) s += a->A[r * a->n + i] * u[i];
+        res += (s - target[r]) * (s - target[r]);
+    }
+    return sqrt(res) <= tol;
+}
+
+void pw_capability(const struct tfr_vehicle *v, uint16_t mask, struct pw_capability *cap)
+{
+    struct alloc a; /* W = I: a.A = B_t, a.hi = u_max outside the mask */
+    alloc_init(&a, v, ALLOC_ACTIVE_SET, mask, NULL);
+    double c = 1e-3 * v->u_max_n * 0.01; /* well inside the bounds */
+    int nf = v->n_axes;
+    memset(cap, 0, sizeof *cap);
+    for (int row = 0; row < a.rows; row++) {
+        bool ok = true;
+        for (int sg = 0; sg < 2 && ok; sg++) {
+            double target[BLS_MAX_ROWS] = {0};
+            target[row] = sg == 0 ? c : -c;
+            ok = attainable(&a, target, a.hi, 1e-9 * c);
+        }
+        if (!ok) continue;
+        if (row < nf)
+            cap->force_axes[cap->n_force++] = row;
+        else
+            cap->torque_axes[cap->n_torque++] = row - nf;
+    }
+}
+
+double pw_pure_force_capacity(const struct tfr_vehicle *v, uint16_t mask, int axis)
+{
+    struct alloc a;
+    alloc_init(&a, v, ALLOC_ACTIVE_SET, mask, NULL);
+    double hi_sum = 0.0, cap = INFINITY;
+    for (int i = 0; i < a.n; i++) hi_sum += a.hi[i];
+    for (int sg = 0; sg < 2; sg++) {
+        double lo_s = 0.0, hi_s = hi_sum;
+        for (int it = 0; it < 40; it++) {
+            double mid = 0.5 * (lo_s + hi_s), target[BLS_MAX_ROWS] = {0};
+            target[axis] = sg == 0 ? mid : -mid;
+            if (attainable(&a, target, a.hi, 1e-9 * (mid > 1e-12 ? mid : 1e-12)))
+                lo_s = mid;
+            else
+                hi_s = mid;
+        }
+        if (lo_s < cap) cap = lo_s;
+    }
+    return cap;
+}
+
+/*
+ * All (alpha, beta) with R_a1(alpha) R_a2(beta) e = d (unit vectors): with v = R_a2(beta) e,
+ * a1 . v(beta) = a1 . d gives A cos(beta) + B sin(beta) = c, A = a1.e - (a1.a2)(a2.e),
+ * B = a1.(a2 x e), c = a1.d - (a1.a2)(a2.e); alpha = angle from v to d about a1 (projections).
+ * Roots in the order phi + dev, phi - dev (one if equal). Returns the number of roots (0..2).
+ */
+static int align(const double *a1, const double *a2, const double *e, const double *d, double out[2][2])
+{
+    double a2e[3];
+    cross3(a2, e, a2e);
+    double A = dot3(a1, e) - dot3(a1, a2) * dot3(a2, e), B = dot3(a1, a2e);
+    double c = dot3(a1, d) - dot3(a1, a2) * dot3(a2, e), R = hypot(A, B);
+    if (R < 1e-12 || fabs(c) > R * (1 + 1e-12)) return 0;
+    double cr = c / R;
+    cr = cr < -1.0 ? -1.0 : (cr > 1.0 ? 1.0 : cr);
+    double phi = atan2(B, A), dev = acos(cr);
+    double roots[2] = {phi + dev, phi - dev};
+    int n = dev == 0.0 ? 1 : 2;
+    for (int k = 0; k < n; k++) {
+        double beta = pd_pymod(roots[k] + TFR_PI, 2 * TFR_PI) - TFR_PI;
+        double cb = cos(beta), sb = sin(beta), ae = dot3(a2, e), vv[3], vp[3], dp[3], cx[3];
+        for (int i = 0; i < 3; i++) vv[i] = e[i] * cb + a2e[i] * sb + a2[i] * ae * (1 - cb);
+        double a1v = dot3(a1, vv), a1d = dot3(a1, d);
+        for (int i = 0; i < 3; i++) {
+            vp[i] = vv[i] - a1[i] * a1v;
+            dp[i] = d[i] - a1[i] * a1d;
+        }
+        cross3(vp, dp, cx);
+        out[k][0] = norm3(vp) > 1e-12 ? atan2(dot3(a1, cx), dot3(vp, dp)) : 0.0;
+        out[k][1] = beta;
+    }
+    return n;
+}
+
+static void leg_set(struct pw_plan *p, enum pw_leg_kind kind, int axis, double angle, const double *x_goal,
+                    int state_len, const double *r, int nr, const double *att, int natt, int att_at)
+{
+    if (kind == PW_ROTATE && !(fabs(angle) > 1e-9)) return; /* zero rotations are dropped */
+    struct pw_leg *l = &p->legs[p->n_legs++];
+    l->kind = kind;
+    l->axis = axis;
+    l->angle = angle;
+    memcpy(l->x_ref, x_goal, (size_t)state_len * sizeof(double));
+    memcpy(l->x_ref, r, (size_t)nr * sizeof(double));
+    memcpy(&l->x_ref[att_at], att, (size_t)natt * sizeof(double));
+}
+
+static void quat_axis(int axis, double angle, double *q)
+{
+    q[0] = q[1] = q[2] = 0.0;
+    q[axis] = sin(angle / 2);
+    q[3] = cos(angle / 2);
+}
+
+static void plan_6dof(const struct tfr_vehicle *v, struct pw_plan *p, const double *x0, const double *xg,
+                      const double *delta, double dist)
+{
+    static const double I3[3][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}};
+    double qn = sqrt(x0[6] * x0[6] + x0[7] * x0[7] + x0[8] * x0[8] + x0[9] * x0[9]), q0[4];
+    for (int i = 0; i < 4; i++) q0[i] = x0[6 + i] / qn;
+    bool found = false;
+    double best[7] = {0}; /* cost, i1, i2, fa, sgn, alpha, beta */
+    if (dist > 0) {
+        double R[3][3], db[3], u[3];
+        vehicle_body_to_inertial(v, q0, R); /* dcm(q0) = R^T */
+        for (int i = 0; i < 3; i++) u[i] = delta[i] / dist;
+        for (int i = 0; i < 3; i++) db[i] = R[0][i] * u[0] + R[1][i] * u[1] + R[2][i] * u[2];
+        const struct pw_capability *c = &p->cap;
+        for (int a = 0; a < c->n_torque; a++)
+            for (int b = 0; b < c->n_torque; b++) {
+                int i1 = c->torque_axes[a], i2 = c->torque_axes[b];
+                if (i1 == i2) continue;
+                for (int f = 0; f < c->n_force; f++)
+                    for (int sg = 1; sg >= -1; sg -= 2) {
+                        int fa = c->force_axes[f];
+                        double e[3] = {0}, roots[2][2];
+                        e[fa] = sg;
+                        int nr = align(I3[i1], I3[i2], e, db, roots);
+                        for (int r = 0; r < nr; r++) {
+                            double cost = fabs(roots[r][0]) + fabs(roots[r][1]);
+                            if (!found || cost < best[0] - 1e-9) {
+                                found = true;
+                                double b7[7] = {cost, i1, i2, fa, sg, roots[r][0], roots[r][1]};
+                                memcpy(best, b7, sizeof b7);
+                            }
+                        }
+                    }
+            }
+    }
+    p->n_legs = 0;
+    if (!found) { /* no translation needed (or degenerate): hold the goal */
+        p->force_axis = p->cap.force_axes[0];
+        p->force_sign = 1;
+        leg_set(p, PW_TRANSLATE, p->force_axis, 0.0, xg, 13, xg, 3, &xg[6], 4, 6);
+        return;
+    }
+    int i1 = (int)best[1], i2 = (int)best[2];
+    double alpha = best[5], beta = best[6], qa[4], qb[4], q1[4], q2[4];
+    quat_axis(i1, alpha, qa);
+    qmul(qa, q0, q1);
+    quat_axis(i2, beta, qb);
+    qmul(qb, q1, q2);
+    p->force_axis = (int)best[3];
+    p->force_sign = (int)best[4];
+    const double *r0 = x0, *rg = xg;
+    leg_set(p, PW_ROTATE, i1, alpha, xg, 13, r0, 3, q1, 4, 6);
+    leg_set(p, PW_ROTATE, i2, beta, xg, 13, r0, 3, q2, 4, 6);
+    leg_set(p, PW_TRANSLATE, p->force_axis, 0.0, xg, 13, rg, 3, q2, 4, 6);
+    leg_set(p, PW_ROTATE, i2, -beta, xg, 13, rg, 3, q1, 4, 6);
+    leg_set(p, PW_ROTATE, i1, -alpha, xg, 13, rg, 3, &xg[6], 4, 6);
+}
+
+static void plan_3dof(struct pw_plan *p, const double *x0, const double *xg, const double *delta, double dist)
+{
+    double th0 = x0[4], best_a = 0.0;
+    int best_fa = -1, best_sg = 1;
+    for (int f = 0; f < p->cap.n_force; f++)
+        for (int sg = 1; sg >= -1; sg -= 2) {
+            int fa = p->cap.force_axes[f];
+            double e_ang = fa * TFR_PI / 2 + (sg > 0 ? 0.0 : TFR_PI);
+            double a = dist > 0 ? atan2(delta[1], delta[0]) - th0 - e_ang : 0.0;
+            a = pd_pymod(a + TFR_PI, 2 * TFR_PI) - TFR_PI;
+            if (best_fa < 0 || fabs(a) < fabs(best_a) - 1e-9) {
+                best_fa = fa;
+                best_sg = sg;
+                best_a = a;
+            }
+        }
+    p->force_axis = best_fa;
+    p->force_sign = best_sg;
+    p->n_legs = 0;
+    double th1 = th0 + best_a;
+    leg_set(p, PW_ROTATE, 2, best_a, xg, 6, x0, 2, &th1, 1, 4);
+    leg_set(p, PW_TRANSLATE, best_fa, 0.0, xg, 6, xg, 2, &th1, 1, 4);
+    leg_set(p, PW_ROTATE, 2, -best_a, xg, 6, xg, 2, &xg[4], 1, 4);
+}
+
+int pw_plan(const struct tfr_vehicle *v, uint16_t mask, const double *x0, const double *x_goal, struct pw_plan *plan)
+{
+    for (int i = 0; i < v->state_len; i++)
+        if (!isfinite(x0[i]) || !isfinite(x_goal[i])) return -TFR_ERANGE;
+    memset(plan, 0, sizeof *plan);
+    pw_capability(v, mask, &plan->cap);
+    int nf = v->n_axes;
+    if (plan->cap.n_force < 1 || plan->cap.n_torque < (v->dof == 6 ? 2 : 1)) return -TFR_EINVAL;
+    for (int i = 0; i < plan->cap.n_force; i++) plan->rows[plan->cap.force_axes[i]] = true;
+    for (int i = 0; i < plan->cap.n_torque; i++) plan->rows[nf + plan->cap.torque_axes[i]] = true;
+    double delta[3] = {0}, d2 = 0.0;
+    for (int i = 0; i < nf; i++) {
+        delta[i] = x_goal[i] - x0[i];
+        d2 += delta[i] * delta[i];
+    }
+    double dist = sqrt(d2);
+    if (v->dof == 6) {
+        double qq = 0.0;
+        for (int i = 6; i < 10; i++) qq += x0[i] * x_goal[i];
+        if (!(fabs(fabs(qq) - 1.0) <= 1e-9 + 1e-5)) return -TFR_EINVAL; /* numpy.allclose(atol 1e-9) */
+        plan_6dof(v, plan, x0, x_goal, delta, dist);
+    } else {
+        plan_3dof(plan, x0, x_goal, delta, dist);
+    }
+    return 0;
+}
+
+int piecewise_init(struct piecewise *pw, const struct tfr_vehicle *v, uint16_t mask, const double *x0,
+                   const double *x_goal)
+{
+    memset(pw, 0, sizeof *pw);
+    pw->v = v;
+    int rc = pw_plan(v, mask, x0, x_goal, &pw->plan);
+    if (rc != 0) return rc;
+    for (int i = 0; i < v->n_axes; i++)
+        pw->f_lim[i] = pw->plan.rows[i] ? tfr_gnc.force_fraction * pw_pure_force_capacity(v, mask, i) : 0.0;
+    pd_init(&pw->pd, v, NULL, pw->plan.legs[0].x_ref);
+    alloc_init(&pw->alloc, v, ALLOC_ACTIVE_SET, mask, NULL);
+    pw->leg = 0;
+    return 0;
+}
+
+/* The current non-final leg is done when its errors are inside the leg tolerances. */
+static bool leg_done(const struct piecewise *pw, const double *x)
+{
+    const struct tfr_vehicle *v = pw->v;
+    const struct pw_leg *leg = &pw->plan.legs[pw->leg];
+    const double *r = leg->x_ref;
+    int n = v->n_axes;
+    double pe = 0.0, sp = 0.0, rt;
+    for (int i = 0; i < n; i++) {
+        pe += (x[i] - r[i]) * (x[i] - r[i]);
+        sp += (x[n + i] - r[n + i]) * (x[n + i] - r[n + i]);
+    }
+    pe = sqrt(pe);
+    sp = sqrt(sp);
+    rt = (v->dof == 6 ? norm3(&x[10]) : fabs(x[5])) * DEG;
+    double ae = attitude_error_deg(v, x, r);
+    bool att_ok = ae <= tfr_gnc.leg_attitude_deg && rt <= tfr_gnc.leg_rate_deg_s;
+    if (leg->kind == PW_ROTATE) return att_ok;
+    return pe <= tfr_gnc.leg_position_m && sp <= tfr_gnc.leg_speed_m_s && att_ok;
+}
+
+int piecewise_step(struct piecewise *pw, int64_t k, double t, const double *x, double *f)
+{
+    /* Leg logic: advance one leg per period; the PD loops resample against the new reference. */
+    if (pw->leg < pw->plan.n_legs - 1 && leg_done(pw, x)) {
+        pw->leg++;
+        pd_set_reference(&pw->pd, pw->plan.legs[pw->leg].x_ref, true);
+        pw->leg_start_s[pw->leg] = t;
+    }
+    double w[PD_MAX_WRENCH];
+    int nw = pd_wrench(&pw->pd, k, x, w);
+    for (int r = 0; r < nw; r++)
+        if (!pw->plan.rows[r]) w[r] = 0.0; /* only the available pure-wrench axes */
+    for (int i = 0; i < pw->v->n_axes; i++) /* keep attitude authority */
+        w[i] = w[i] < -pw->f_lim[i] ? -pw->f_lim[i] : (w[i] > pw->f_lim[i] ? pw->f_lim[i] : w[i]);
+    return alloc_solve(&pw->alloc, w, f);
+}
+
+int pw_leg_label(const struct pw_leg *leg, char *buf, int cap)
+{
+    static const char axes[] = "xyz";
+    if (leg->kind == PW_ROTATE) return snprintf(buf, (size_t)cap, "rotate %+.1f deg about body %c", leg->angle * DEG,
+                                                axes[leg->axis]);
+    return snprintf(buf, (size_t)cap, "translate along body %c", axes[leg->axis]);
+}
