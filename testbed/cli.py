@@ -69,7 +69,7 @@ def cmd_sim(a) -> int:
     opts = SimOptions(vehicle=a.vehicle, controller=a.controller, failed=a.failed, maneuver=a.maneuver,
                       duration_s=a.duration, delay_periods=a.delay_periods, prediction=not a.no_prediction,
                       seed=a.seed, noise=a.noise, truth_errors=a.truth_errors, attitude_error=a.attitude_error,
-                      mpc_variant=a.mpc_variant, estimator=a.estimator)
+                      mpc_variant=a.mpc_variant, estimator=a.estimator, failure_time_s=a.failure_time)
     cb, prog = _progress(f"sim {a.vehicle} {a.controller}")
     with prog:
         res = run_sim(opts, cb)
@@ -90,6 +90,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--estimator", choices=["truth", "kf"], default="truth",
                    help="controller input: truth state, or the satellite's Kalman filter (as in the HIL loop)")
     p.add_argument("--no-prediction", action="store_true", help="MPC: no delay-compensating prediction")
+    p.add_argument("--failure-time", type=float, default=0.0, metavar="S",
+                   help="sim time [s] at which the --failed thrusters fail (default 0: from the start)")
     p.add_argument("--plot", metavar="DIR", help="write PNG plots to DIR")
     p.set_defaults(func=cmd_sim)
     for hook in _HOOKS:

@@ -8,7 +8,10 @@ Controllers are registered by name in ``CONTROLLERS``: a factory
 ``(vehicle, mask, x_ref, options) -> controller`` where the controller has a
 ``name`` and ``step(k, t, x) -> forces``. The known failure mask given to the
 controller equals the injected stuck-off set (a perfect health monitor),
-as in the thesis.
+as in the thesis. With ``failure_time_s`` > 0 the plant flies nominally until
+then; the failures act in the plant from that instant (to the millisecond,
+sim_plant.thrusters) and the controller is rebuilt with the mask at the first
+period starting at or after it (the monitor reports at the next period).
 """
 
 from __future__ import annotations
@@ -33,7 +36,8 @@ class SimOptions:
     """Options of one offline run (the `tfr-hil sim` flags).
 
     vehicle : "6dof" | "3dof". controller : a CONTROLLERS key. failed : 1-based
-    ids of thrusters stuck off from t = 0. duration_s : run length [s].
+    ids of thrusters stuck off from ``failure_time_s`` [s sim] on (default 0: from
+    the start). duration_s : run length [s].
     delay_periods : processing delay of the MPC [periods]. prediction : MPC
     delay compensation on. seed : RNG seed. noise / truth_errors : plant effects.
     attitude_error : 3DOF MPC attitude error form ("half-angle" | "sin").
@@ -59,8 +63,12 @@ class SimOptions:
     extra: dict = field(default_factory=dict)
     mpc_variant: str | None = None
     estimator: str = "truth"
+    failure_time_s: float = 0.0
 
     def __post_init__(self):
+        object.__setattr__(self, "failure_time_s", float(self.failure_time_s))
+        if not np.isfinite(self.failure_time_s) or self.failure_time_s < 0:
+            raise ValueError(f"failure time must be a finite number of seconds >= 0, got {self.failure_time_s}")
         if self.estimator not in ESTIMATORS:
             raise ValueError(f"unknown estimator {self.estimator!r}: choose one of {ESTIMATORS}")
         if self.controller not in CONTROLLERS:
@@ -101,11 +109,14 @@ class SimResult:
 
 def run_sim(opts: SimOptions, progress: Callable[[int, int], None] | None = None) -> SimResult:
     v = load_vehicle(opts.vehicle)
-    mask = v.mask(list(opts.failed))
+    failed_mask = v.mask(list(opts.failed))
     x0, x_ref = maneuver(v.dof, opts.maneuver)
     plant = Plant(v, x0, PlantConfig(seed=opts.seed, noise=opts.noise, truth_errors=opts.truth_errors))
     for tid in opts.failed:
-        plant.inject(ThrusterFailure(tid))
+        plant.inject(ThrusterFailure(tid, start_time_s=opts.failure_time_s))
+    # the mask the controller knows: the failed set once the failures have occurred
+    told = opts.failure_time_s <= 0 or not opts.failed
+    mask = failed_mask if told else v.mask([])
     ctrl = CONTROLLERS[opts.controller](v, mask, x_ref, opts)
     n = int(round(opts.duration_s / v.period))
     ts, X, U = [plant.t], [plant.x.copy()], []
@@ -119,6 +130,9 @@ def run_sim(opts: SimOptions, progress: Callable[[int, int], None] | None = None
         m = plant.measure()
         x_est = kf.step(None, mask, m.position, m.attitude, m.rate)
     for k in range(n):
+        if not told and plant.t >= opts.failure_time_s - 1e-9:
+            told, mask = True, failed_mask
+            ctrl = CONTROLLERS[opts.controller](v, mask, x_ref, opts)
         forces = np.asarray(ctrl.step(k, plant.t, x_est), float)
         forces[mask] = 0.0
         res = plant.step(v.on_times(forces))
@@ -137,6 +151,7 @@ def run_sim(opts: SimOptions, progress: Callable[[int, int], None] | None = None
     s = summary(v, t, X, x_ref, plant.thrusters, opts.controller, list(opts.failed))
     s.update({"maneuver": opts.maneuver, "duration_s": opts.duration_s, "delay_periods": opts.delay_periods,
               "prediction": opts.prediction, "seed": opts.seed, "estimator": opts.estimator,
+              "failure_time_s": opts.failure_time_s,
               "wall_time_s": round(wall, 3),
               "real_time_factor": round(opts.duration_s / wall, 1) if wall > 0 else None})
     stats = getattr(ctrl, "stats", None)

@@ -106,7 +106,10 @@ def test_report_numbers_from_hand_written_results(hand_written, capsys):
     assert e2["handled"]["reverse"]["classes"] == 4 and e2["handled"]["representative"]["classes"] == 6
     assert e2["basis"] == {"measured": 8, "expanded": 58, "missing": 0}
     text = md.read_text()
-    assert "| double | 57.1 % (4/7) | 71.2 % (47/66) | 42.8 % | 85.7 % |" in text
+    # classes: 4/7 with its 95 % Wilson interval (scipy.stats.binomtest(4, 7).proportion_ci("wilson"):
+    # 0.2505, 0.8418); combinations expanded from classes carry no interval, they are extrapolated
+    assert "| double | 57.1 % (4/7) [25.0, 84.2] | 71.2 % (47/66) extrapolated | 42.8 % | 85.7 % |" in text
+    assert e2["rates"]["both"]["combinations"]["extrapolated"] and e2["extrapolated"]
     assert "| 2 | 1 | 1,2 | 6 | 2/2 62 s 1.10 % | 1/2 70 s 1.50 % |" in text
     assert "| 2 | 7 | " in text and text.rstrip().endswith("| no | no |")
     assert [p.name for p in plots] == ["coverage.png", "time_fuel.png"] and all(p.stat().st_size for p in plots)

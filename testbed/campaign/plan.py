@@ -22,12 +22,16 @@ SIZES = (1, 2, 3)
 
 @dataclass(frozen=True)
 class CampaignSettings:
-    """Everything that changes the outcome of one run, except the failure set and maneuver.
+    """Everything that changes the outcome of one run, except the failure set, maneuver, seed and
+    failure time (those are a run's own, ``RunSpec``).
 
     controller : a ``testbed.sim.CONTROLLERS`` key. vehicle : "6dof" | "3dof".
-    duration_s : run length [s]. seed : plant RNG seed. delay_periods : MPC processing
-    delay [control periods]. prediction : MPC delay compensation. mpc_variant : None
-    (the controller's default) or an ``opts.extra["mpc_variant"]`` value.
+    duration_s : run length [s]. seed : the first plant RNG seed (a campaign of ``--seeds N``
+    flies seed .. seed + N - 1). delay_periods : MPC processing delay [control periods].
+    prediction : MPC delay compensation. mpc_variant : None (the controller's default) or an
+    ``opts.extra["mpc_variant"]`` value. noise / truth_errors : the plant's sensor noise and
+    truth errors (thrust, direction, inertia, table slope), drawn per seed. estimator : what the
+    controller sees ("truth" | "kf", ``testbed.sim.SimOptions``).
     """
 
     controller: str = "mpc"
@@ -37,9 +41,12 @@ class CampaignSettings:
     delay_periods: int = 0
     prediction: bool = True
     mpc_variant: str | None = None
+    noise: bool = False
+    truth_errors: bool = False
+    estimator: str = "truth"
 
     def __post_init__(self):
-        from testbed.sim import CONTROLLERS
+        from testbed.sim import CONTROLLERS, ESTIMATORS
 
         if self.controller not in CONTROLLERS:
             raise ValueError(f"unknown controller {self.controller!r}: choose one of {sorted(CONTROLLERS)}")
@@ -50,20 +57,27 @@ class CampaignSettings:
             raise ValueError(f"duration must be > 0 s, got {self.duration_s}")
         if self.delay_periods < 0:
             raise ValueError(f"delay periods must be >= 0, got {self.delay_periods}")
+        if self.estimator not in ESTIMATORS:
+            raise ValueError(f"unknown estimator {self.estimator!r}: choose one of {ESTIMATORS}")
 
     def physics(self) -> dict:
-        """The settings that must agree between all runs of one output directory."""
+        """The settings that must agree between all runs of one output directory (the seed
+        is each run's own)."""
         d = asdict(self)
         d.pop("controller")
+        d.pop("seed")
         return d
 
-    def sim_options(self, failed: tuple[int, ...], maneuver: str):
+    def sim_options(self, failed: tuple[int, ...], maneuver: str, seed: int | None = None,
+                    failure_time_s: float = 0.0):
         from testbed.sim import SimOptions
 
         extra = {"mpc_variant": self.mpc_variant} if self.mpc_variant else {}
         return SimOptions(vehicle=self.vehicle, controller=self.controller, failed=tuple(failed),
                           maneuver=maneuver, duration_s=self.duration_s, delay_periods=self.delay_periods,
-                          prediction=self.prediction, seed=self.seed, extra=extra)
+                          prediction=self.prediction, seed=self.seed if seed is None else int(seed),
+                          noise=self.noise, truth_errors=self.truth_errors, estimator=self.estimator,
+                          failure_time_s=failure_time_s, extra=extra)
 
 
 @dataclass(frozen=True)
@@ -81,7 +95,8 @@ class FailureClass:
 
 @dataclass(frozen=True)
 class RunSpec:
-    """One run: a failure set on a maneuver, with its class (``representative``: it is the class's)."""
+    """One run: a failure set on a maneuver at one seed and failure time [s], with its class
+    (``representative``: it is the class's)."""
 
     controller: str
     failed: tuple[int, ...]
@@ -89,15 +104,22 @@ class RunSpec:
     size: int
     class_index: int
     representative: bool
+    seed: int = 0
+    failure_time_s: float = 0.0
 
     @property
     def key(self) -> tuple:
-        return run_key(self.controller, self.failed, self.maneuver)
+        return run_key(self.controller, self.failed, self.maneuver, self.seed, self.failure_time_s)
 
 
-def run_key(controller: str, failed, maneuver: str) -> tuple:
-    """Identity of a run inside one output directory (its settings are the directory's)."""
-    return (controller, tuple(int(i) for i in failed), maneuver)
+def run_key(controller: str, failed, maneuver: str, seed: int = 0, failure_time_s: float = 0.0) -> tuple:
+    """Identity of a run inside one output directory (its other settings are the directory's)."""
+    return (controller, tuple(int(i) for i in failed), maneuver, int(seed), float(failure_time_s))
+
+
+def record_key(r: dict) -> tuple:
+    """``run_key`` of a record (records written before seeds and failure times: seed 0, time 0)."""
+    return run_key(r["controller"], r["failed"], r["maneuver"], r.get("seed") or 0, r.get("failure_time_s") or 0.0)
 
 
 def parse_sizes(text: str) -> tuple[int, ...]:
@@ -147,13 +169,31 @@ def class_of(vehicle: str, size: int) -> dict[tuple[int, ...], FailureClass]:
     return {m: c for c in classes(vehicle, size) for m in c.members}
 
 
-def build_plan(settings: CampaignSettings, sizes, maneuvers, all_combinations: bool = False) -> list[RunSpec]:
-    """The runs of a campaign: sizes x (class representatives | all combinations) x maneuvers."""
+def build_plan(settings: CampaignSettings, sizes, maneuvers, all_combinations: bool = False,
+               seeds: int = 1, failure_times=(0.0,)) -> list[RunSpec]:
+    """The runs of a campaign: sizes x (class representatives | all combinations) x maneuvers
+    x seeds (settings.seed .. settings.seed + seeds - 1) x failure times [s]."""
+    if seeds < 1:
+        raise ValueError(f"--seeds must be >= 1, got {seeds}")
     specs = []
     for size in sizes:
         for c in classes(settings.vehicle, size):
             for failed in (c.members if all_combinations else (c.representative,)):
                 for man in maneuvers:
-                    specs.append(RunSpec(settings.controller, failed, man, size, c.index,
-                                         failed == c.representative))
+                    for seed in range(settings.seed, settings.seed + seeds):
+                        for tf in failure_times:
+                            specs.append(RunSpec(settings.controller, failed, man, size, c.index,
+                                                 failed == c.representative, seed, float(tf)))
     return specs
+
+
+def parse_failure_times(text: str, duration_s: float) -> tuple[float, ...]:
+    """"0,10,30" -> (0.0, 10.0, 30.0): failure injection times [s], each in [0, duration)."""
+    try:
+        times = tuple(dict.fromkeys(float(s) for s in str(text).split(",") if s.strip()))
+    except ValueError:
+        raise ValueError(f"--failure-times takes comma-separated seconds, e.g. 0,10,30; got {text!r}") from None
+    bad = [t for t in times if not (t == t and 0.0 <= t < duration_s)]
+    if not times or bad:
+        raise ValueError(f"--failure-times must lie in [0, {duration_s:g}) s (the run length), got {text!r}")
+    return times

@@ -21,23 +21,37 @@ THESIS = {"piecewise": {"1": 100.0, "2": 42.8, "3": 4.8, "time_s": 90.0, "fuel_p
 SIZE_NAMES = {"1": "single", "2": "double", "3": "triple"}
 
 
-def _cell_pct(h: dict, kind: str, n: int) -> str:
-    return f"{h[kind + '_pct']:.1f} % ({h[kind]}/{n})"
+def _cell(r: dict, h: dict, kind: str, n: int) -> str:
+    """"92.4 % (61/66) [83.4, 96.7]": handled [%], count, 95 % Wilson interval [%]; an
+    extrapolated figure says so instead of carrying an interval."""
+    txt = f"{h[kind + '_pct']:.1f} % ({h[kind]}/{n})"
+    rr = r[kind]
+    if rr.get("extrapolated"):
+        return txt + " extrapolated"
+    return txt + (f" [{rr['ci95_pct'][0]:.1f}, {rr['ci95_pct'][1]:.1f}]" if rr.get("ci95_pct") else "")
 
 
 def _thr9(records, controller: str, key: str) -> str:
-    """The thesis's case (thruster 9 failed, representative maneuver), when it was simulated."""
+    """The thesis's case (thruster 9 failed, representative maneuver), when it was simulated: its
+    value, or over several draws the median and k/n completed."""
+    from testbed.campaign.stats import median_p95
     from testbed.campaign.store import latest
 
-    r = latest(records or []).get((controller, (9,), "representative"))
-    if r is None:
+    rs = [r for r in latest(records or []).values() if r["controller"] == controller
+          and list(r["failed"]) == [9] and r["maneuver"] == "representative"]
+    if not rs:
         return "not run"
-    return _num(r[key], ".1f" if key == "completion_time_s" else ".2f") if r["completed"] else "not completed"
+    ok = [r for r in rs if r["completed"]]
+    fmt = ".1f" if key == "completion_time_s" else ".2f"
+    if len(rs) == 1:
+        return _num(ok[0][key], fmt) if ok else "not completed"
+    return f"{_num(median_p95(r[key] for r in ok)['median'], fmt)} ({len(ok)}/{len(rs)} completed)"
 
 
 def table_6_3(cov: dict, records: list[dict] | None = None) -> tuple[list[str], list[list[str]]]:
-    """Rows: failure cases handled per size (both maneuvers), then the thruster-9 case's completion
-    time [s] and fuel [%] (thesis Table 6.3), then median time and fuel over single failures."""
+    """Rows: failure cases handled per size (both maneuvers; with 95 % Wilson intervals), then the
+    thruster-9 case's completion time [s] and fuel [%] (thesis Table 6.3), then per size the
+    completion time and fuel of the completed runs as median / p95."""
     head = ["failure cases handled"]
     for c in cov:
         head += [f"{c} (classes)", f"{c} (combinations)"]
@@ -48,20 +62,26 @@ def table_6_3(cov: dict, records: list[dict] | None = None) -> tuple[list[str], 
         row = [SIZE_NAMES.get(s, s)]
         for e in cov.values():
             b = e["by_size"].get(s)
-            row += ([_cell_pct(b["handled"][BOTH], "classes", b["classes"]),
-                     _cell_pct(b["handled"][BOTH], "combinations", b["combinations"])] if b else ["-", "-"])
+            if not b:
+                row += ["-", "-"]
+                continue
+            h, r = b["handled"][BOTH], b["rates"][BOTH]
+            row += [_cell(r, h, "classes", b["classes"] * b["draws"]),
+                    _cell(r, h, "combinations", b["combinations"] * b["draws"])]
         rows.append(row + [f"{THESIS[c][s]:.1f} %" for c in THESIS])
     for label, key, th in (("completion time, thruster 9 failed [s]", "completion_time_s", "time_s"),
                            ("fuel, thruster 9 failed [% tank]", "fuel_pct", "fuel_pct")):
         rows.append([label, *[x for c in cov for x in (_thr9(records, c, key), "")],
                      *[f"{THESIS[c][th]:g}" for c in THESIS]])
-    for label, key in (("median completion time, singles [s]", "median_completion_time_s"),
-                       ("median fuel, singles [% tank]", "median_fuel_pct")):
-        row = [label]
-        for e in cov.values():
-            v = e["by_size"].get("1", {}).get(key)
-            row += [_num(v), ""]
-        rows.append(row + ["-" for _ in THESIS])
+    for s in sizes:
+        for label, key, fmt in ((f"completion time, {SIZE_NAMES.get(s, s)}s, median / p95 [s]",
+                                 "completion_time_s", ".1f"),
+                                (f"fuel, {SIZE_NAMES.get(s, s)}s, median / p95 [% tank]", "fuel_pct", ".2f")):
+            row = [label]
+            for e in cov.values():
+                q = e["by_size"].get(s, {}).get(key) or {}
+                row += [f"{_num(q.get('median'), fmt)} / {_num(q.get('p95'), fmt)}" if q.get("n") else "-", ""]
+            rows.append(row + ["-" for _ in THESIS])
     return head, rows
 
 
@@ -126,15 +146,24 @@ def notes(cov: dict) -> list[str]:
     out = []
     for c, e in cov.items():
         for s, b in e["by_size"].items():
+            draws = (f"; {b['draws']} draws per failure set (seeds {_span(b['seeds'])}, failure at "
+                     f"{', '.join(f'{t:g}' for t in b['failure_times_s'])} s)" if b["draws"] > 1 else "")
             out.append(f"{c}, {SIZE_NAMES.get(s, s)}: combinations: {b['combinations_note']}; "
-                       f"{b['simulated_runs']} runs, {b['errors']} errors, {b['refused']} refused")
+                       f"{b['simulated_runs']} runs, {b['errors']} errors, {b['refused']} refused{draws}")
         out.append(f"{c}: code {', '.join(e['code'])}; maneuvers {', '.join(e['maneuvers'])}")
         if len(e["code"]) > 1:
             out.append(f"WARNING {c}: its records come from {len(e['code'])} code versions; the figures mix "
                        f"controllers (re-run into a fresh directory for one version)")
     out.append("handled = completes from every maneuver listed (thesis Table 6.3); a class is handled when "
-               "every simulated member is; the thesis's percentages are over classes (3/7 = 42.8 %).")
+               "every simulated member is; the thesis's percentages are over classes (3/7 = 42.8 %). "
+               "[lo, hi]: 95 % Wilson score interval over the trials (failure set x seed x failure time); "
+               "extrapolated: combinations given their class representative's outcome, not simulated.")
     return out
+
+
+def _span(xs) -> str:
+    xs = sorted(xs)
+    return f"{xs[0]}..{xs[-1]}" if len(xs) > 2 and xs == list(range(xs[0], xs[-1] + 1)) else ", ".join(map(str, xs))
 
 
 def why_lines(records: list[dict]) -> list[str]:

@@ -1,31 +1,40 @@
-"""Runs a campaign's plan over worker processes, appending each result as it finishes.
+"""Runs a campaign's plan on an executor, appending each result as it finishes.
 
-Workers are forked after the controller packages are imported (they inherit the
-code of the campaign's start, recorded as ``code`` in each record, and the
-controller registry, so a test can swap a factory in) with single-threaded BLAS (OMP/OPENBLAS_NUM_THREADS=1 and
-numpy's OpenBLAS set to one thread) and ignore SIGINT: Ctrl-C in the parent
-cancels what has not started, terminates the running workers and keeps every
-record already written (re-run the same command to resume). ``jobs=1`` runs in
-this process. A run that raises is recorded with ``status: "error"`` and the
-campaign goes on; the piecewise planner's refusal (the structural test of
-``piecewise.capability`` fails) is ``status: "refused"`` (not handled).
+The executor (testbed.campaign.executors: a local process pool, a Dask cluster or
+a Dask LocalCluster) only computes records; this process alone writes them, once
+per run key (a result for a key already written is dropped and counted in
+``duplicates``). Local workers are forked after the controller packages are
+imported (they inherit the code of the campaign's start, recorded as ``code`` in
+each record, and the controller registry, so a test can swap a factory in); every
+worker uses single-threaded BLAS and ignores SIGINT: Ctrl-C here cancels what has
+not started, stops the running workers and keeps every record already written
+(re-run the same command to resume). ``jobs=1`` with the local executor runs in
+this process. A run whose worker process died is submitted again (up to
+``MAX_ATTEMPTS`` in all; Dask's scheduler does this itself); a run that raises is
+recorded with ``status: "error"`` and the campaign goes on; the piecewise
+planner's refusal (the structural test of ``piecewise.capability`` fails) is
+``status: "refused"`` (not handled).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
-import signal
+import socket
 import time
 import traceback
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, CancelledError, wait
 from dataclasses import dataclass
 from datetime import UTC, datetime
-from multiprocessing import get_context
 from pathlib import Path
 
-from testbed.campaign.plan import CampaignSettings, RunSpec
-from testbed.campaign.store import ResultWriter, check_settings, code_version, latest, load_records
+from testbed.campaign.executors import open_executor
+from testbed.campaign.plan import CampaignSettings, RunSpec, record_key
+from testbed.campaign.store import ResultWriter, check_settings, code_version, latest, load_records, record_id
+
+#: attempts of one run whose worker process dies (Dask: distributed.scheduler.allowed-failures, 3)
+MAX_ATTEMPTS = 3
 
 SUMMARY_FIELDS = ("completed", "completion_time_s", "fuel_pct", "final_position_error_m",
                   "final_attitude_error_deg", "max_rate_deg_s")
@@ -34,23 +43,32 @@ SUMMARY_FIELDS = ("completed", "completion_time_s", "fuel_pct", "final_position_
 @dataclass
 class CampaignRun:
     """Counts of one invocation: ``planned`` runs, ``skipped`` (already in the file), ``ran`` now,
-    of which ``errors``; ``interrupted`` by Ctrl-C; ``wall_time_s`` [s]."""
+    of which ``errors``; ``retried`` submissions after a worker died; ``duplicates`` results dropped
+    because their run was already written; ``workers`` (runs at once); ``interrupted`` by Ctrl-C;
+    ``wall_time_s`` [s]."""
 
     planned: int = 0
     skipped: int = 0
     ran: int = 0
     errors: int = 0
+    retried: int = 0
+    duplicates: int = 0
+    workers: int = 1
     interrupted: bool = False
     wall_time_s: float = 0.0
 
 
-def _init_worker() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ[var] = "1"
-    from groundstation.mpc.blas import single_thread_blas
+_WORKER_READY = False
 
-    single_thread_blas()
+
+def _ensure_worker() -> None:
+    """Once per process that runs simulations (a Dask worker is not forked by us)."""
+    global _WORKER_READY
+    if not _WORKER_READY:
+        from groundstation.mpc.blas import single_thread_blas
+
+        single_thread_blas()
+        _WORKER_READY = True
 
 
 def preload() -> None:
@@ -67,46 +85,67 @@ def preload() -> None:
             importlib.import_module(m.name)
 
 
-def _plannable(settings: CampaignSettings, failed) -> bool:
+def _plannable_opts(vehicle: str, failed) -> bool:
     from satellite_fw.gnc.piecewise import capability
     from testbed.campaign.plan import _vehicle
 
-    v = _vehicle(settings.vehicle)
+    v = _vehicle(vehicle)
     return capability(v, v.mask(list(failed))).plannable(v.dof)
+
+
+def sim_options_dict(opts) -> dict:
+    """A SimOptions as JSON-ready data (tuples as lists): what ``rerun`` rebuilds it from."""
+    d = dataclasses.asdict(opts)
+    d["failed"] = list(d["failed"])
+    return d
 
 
 def _base(settings: CampaignSettings, spec: RunSpec, code: str) -> dict:
     """A record's identity and settings, outcome fields empty (not completed)."""
-    return {"controller": spec.controller, "vehicle": settings.vehicle, "failed": list(spec.failed),
-            "size": spec.size, "class_index": spec.class_index, "representative": spec.representative,
-            "maneuver": spec.maneuver, "duration_s": settings.duration_s, "seed": settings.seed,
+    opts = sim_options_dict(settings.sim_options(spec.failed, spec.maneuver, spec.seed, spec.failure_time_s))
+    return {"id": record_id(opts), "controller": spec.controller, "vehicle": settings.vehicle,
+            "failed": list(spec.failed), "size": spec.size, "class_index": spec.class_index,
+            "representative": spec.representative, "maneuver": spec.maneuver, "duration_s": settings.duration_s,
+            "seed": spec.seed, "failure_time_s": spec.failure_time_s, "noise": settings.noise,
+            "truth_errors": settings.truth_errors, "estimator": settings.estimator,
             "status": "ok", "error": None, **{k: None for k in SUMMARY_FIELDS}, "completed": False,
-            "code": code}
+            "code": code, "sim_options": opts}
 
 
-def run_one(settings: CampaignSettings, spec: RunSpec, code: str = "unknown") -> dict:
-    """Simulate one run; never raises (an exception becomes an error record)."""
-    rec = _base(settings, spec, code)
+def run_one(settings: CampaignSettings, spec: RunSpec, code: str | None = None) -> dict:
+    """Simulate one run; never raises (an exception becomes an error record). ``code``: the
+    code version to record (default: this process's, ``store.code_version``)."""
+    _ensure_worker()
+    rec = _base(settings, spec, code or code_version())
+    rec["worker"] = f"{socket.gethostname()}:{os.getpid()}"
     t0 = time.perf_counter()
-    try:
-        if spec.controller == "piecewise" and not _plannable(settings, spec.failed):
-            rec.update(status="refused", error="piecewise: fewer than two torques and one force left")
-        else:
-            from testbed.campaign.settling import settling
-            from testbed.sim import run_sim
-
-            res = run_sim(settings.sim_options(spec.failed, spec.maneuver))
-            s = res.summary
-            rec.update({k: s.get(k) for k in SUMMARY_FIELDS})
-            rec["settling"] = settling(6 if settings.vehicle == "6dof" else 3, res.t, res.X, res.x_ref)
-            rec["completed"] = bool(s["completed"])
-            rec["summary"] = s
-    except Exception as e:  # noqa: BLE001 (recorded, the campaign goes on)
-        tb = traceback.format_exception(type(e), e, e.__traceback__)
-        rec.update(status="error", error=f"{type(e).__name__}: {e}", traceback="".join(tb[-3:]))
+    rec.update(fly(settings.sim_options(spec.failed, spec.maneuver, spec.seed, spec.failure_time_s)))
     rec["wall_time_s"] = round(time.perf_counter() - t0, 3)
     rec["finished_at"] = datetime.now(UTC).isoformat(timespec="seconds")
     return rec
+
+
+def fly(opts) -> dict:
+    """A record's outcome fields for one ``testbed.sim.SimOptions``: ``status`` ("ok" | "refused" |
+    "error"), ``error``, the SUMMARY_FIELDS, ``settling`` and the run ``summary``; never raises."""
+    out: dict = {"status": "ok", "error": None, **{k: None for k in SUMMARY_FIELDS}, "completed": False}
+    try:
+        if opts.controller == "piecewise" and not _plannable_opts(opts.vehicle, opts.failed):
+            out.update(status="refused", error="piecewise: fewer than two torques and one force left")
+            return out
+        from testbed.campaign.settling import settling
+        from testbed.sim import run_sim
+
+        res = run_sim(opts)
+        s = res.summary
+        out.update({k: s.get(k) for k in SUMMARY_FIELDS})
+        out["settling"] = settling(6 if opts.vehicle == "6dof" else 3, res.t, res.X, res.x_ref)
+        out["completed"] = bool(s["completed"])
+        out["summary"] = s
+    except Exception as e:  # noqa: BLE001 (recorded, the campaign goes on)
+        tb = traceback.format_exception(type(e), e, e.__traceback__)
+        out.update(status="error", error=f"{type(e).__name__}: {e}", traceback="".join(tb[-3:]))
+    return out
 
 
 def pending(out: Path, specs: list[RunSpec], retry_errors: bool = False) -> list[RunSpec]:
@@ -116,9 +155,12 @@ def pending(out: Path, specs: list[RunSpec], retry_errors: bool = False) -> list
 
 
 def run_campaign(settings: CampaignSettings, specs: list[RunSpec], out: Path, jobs: int = 2,
-                 retry_errors: bool = False,
-                 progress: Callable[[int, int, dict], None] | None = None) -> CampaignRun:
-    """Run the specs not yet in ``out`` on ``jobs`` workers; ``progress(done, total, record)``."""
+                 retry_errors: bool = False, progress: Callable[[int, int, dict], None] | None = None,
+                 executor: str = "local", workers: int | None = None, scheduler: str | None = None,
+                 on_start: Callable[[object], None] | None = None) -> CampaignRun:
+    """Run the specs not yet in ``out`` on the ``executor`` ("local": ``jobs`` processes; "dask":
+    the cluster at ``scheduler``; "dask-local": a LocalCluster of ``workers``);
+    ``progress(done, total, record)``; ``on_start(executor)`` once the executor is up."""
     if jobs < 1:
         raise ValueError(f"--jobs must be >= 1, got {jobs}")
     out = Path(out)
@@ -128,22 +170,33 @@ def run_campaign(settings: CampaignSettings, specs: list[RunSpec], out: Path, jo
     preload()
     code = code_version()
     n_before = len(load_records(out))
+    retrying = {s.key for s in todo}  # keys whose error record --retry-errors replaces
+    written = {k for k in latest(load_records(out)) if k not in retrying}
     writer = ResultWriter(out)
     t0 = time.perf_counter()
 
     def record(rec):
+        key = record_key(rec)
+        if key in written:
+            res.duplicates += 1
+            return
         writer.append(rec)
+        written.add(key)
         res.ran += 1
         res.errors += rec["status"] == "error"
         if progress:
             progress(res.ran, len(todo), rec)
 
     try:
-        if jobs == 1 or len(todo) <= 1:
+        if executor == "local" and (jobs == 1 or len(todo) <= 1):
             for spec in todo:
                 record(run_one(settings, spec, code))
-        else:
-            _pool(settings, todo, jobs, code, record)
+        elif todo:
+            ex = open_executor(executor, min(jobs, len(todo)), workers, scheduler)
+            res.workers = ex.workers
+            if on_start:
+                on_start(ex)
+            _drive(ex, settings, todo, record, res)
     except KeyboardInterrupt:
         res.interrupted = True
     finally:
@@ -158,28 +211,34 @@ def run_campaign(settings: CampaignSettings, specs: list[RunSpec], out: Path, jo
     return res
 
 
-def _pool(settings, todo, jobs, code, record) -> None:
-    ex = ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=get_context("fork"),
-                             initializer=_init_worker)
-    futs = {ex.submit(run_one, settings, s, code): s for s in todo}
+def _drive(ex, settings: CampaignSettings, todo: list[RunSpec], record, res: CampaignRun) -> None:
+    """Submit every run, record results as they come, resubmit runs whose worker died."""
+    attempts = dict.fromkeys((s.key for s in todo), 1)
+    futs = {ex.submit(run_one, settings, s): s for s in todo}
     try:
-        left = set(futs)
-        while left:
-            done, left = wait(left, return_when=FIRST_COMPLETED)
+        while futs:
+            done, _ = wait(list(futs), return_when=FIRST_COMPLETED)
             for f in done:
+                spec = futs.pop(f)
                 try:
                     rec = f.result()
-                except Exception as e:  # noqa: BLE001 (a worker died: record it, go on)
-                    rec = run_error(settings, futs[f], code, e)
+                except CancelledError:
+                    continue
+                except Exception as e:  # noqa: BLE001 (a worker died or the task failed: retry or record)
+                    if ex.lost(e) and attempts[spec.key] < MAX_ATTEMPTS:
+                        attempts[spec.key] += 1
+                        res.retried += 1
+                        futs[ex.submit(run_one, settings, spec)] = spec
+                        continue
+                    rec = run_error(settings, spec, code_version(), e)
+                    rec["attempts"] = attempts[spec.key]
                 record(rec)
-    except KeyboardInterrupt:
+    except BaseException:  # Ctrl-C (or a bug here): stop the workers now, keep what is written
         for f in futs:
             f.cancel()
-        for p in list((getattr(ex, "_processes", None) or {}).values()):  # our own workers, by object
-            p.terminate()
-        ex.shutdown(wait=True, cancel_futures=True)
+        ex.interrupt()
         raise
-    ex.shutdown(wait=True)
+    ex.close()
 
 
 def run_error(settings: CampaignSettings, spec: RunSpec, code: str, e: BaseException) -> dict:

@@ -1,12 +1,18 @@
 """The output directory of a campaign: ``campaign.json`` (settings) and ``results.jsonl``.
 
 One JSON object per line and run, appended (flushed and fsynced) as runs
-finish; the last line for a run key wins (``--retry-errors`` appends again).
-A truncated last line (a kill mid-write) is skipped with a warning.
+finish, by the campaign's one writer (the process that submitted the runs,
+whatever executed them); the last line for a run key wins (``--retry-errors``
+appends again). A truncated last line (a kill mid-write) is skipped with a
+warning. Each record carries ``id`` (``record_id`` of its ``sim_options``: the
+complete ``testbed.sim.SimOptions`` it flew) so ``campaign rerun ID`` can fly
+it again.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import hashlib
 import json
 import os
@@ -14,7 +20,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from testbed.campaign.plan import CampaignSettings, run_key
+from testbed.campaign.plan import CampaignSettings, record_key
 
 RESULTS = "results.jsonl"
 META = "campaign.json"
@@ -27,7 +33,9 @@ def check_settings(out: Path, settings: CampaignSettings) -> None:
     want = settings.physics()
     if meta.exists():
         have = json.loads(meta.read_text())["settings"]
-        diff = {k: (have.get(k), v) for k, v in want.items() if have.get(k) != v}
+        # a key written before it existed had its default then (noise, truth errors, estimator)
+        default = {f.name: f.default for f in dataclasses.fields(CampaignSettings)}
+        diff = {k: (have.get(k, default[k]), v) for k, v in want.items() if have.get(k, default[k]) != v}
         if diff:
             txt = ", ".join(f"{k}: {a!r} there, {b!r} now" for k, (a, b) in diff.items())
             raise ValueError(f"{out} holds a campaign with different settings ({txt}); "
@@ -54,7 +62,30 @@ def load_records(out: Path) -> list[dict]:
 
 def latest(records: list[dict]) -> dict[tuple, dict]:
     """Run key -> its last record."""
-    return {run_key(r["controller"], r["failed"], r["maneuver"]): r for r in records}
+    return {record_key(r): r for r in records}
+
+
+def record_id(sim_options: dict) -> str:
+    """12 hex digits of the SHA-1 of the canonical JSON of a run's complete sim options."""
+    return hashlib.sha1(json.dumps(sim_options, sort_keys=True).encode()).hexdigest()[:12]
+
+
+def find_record(rid: str, dirs) -> tuple[Path, dict]:
+    """(directory, last record) whose id starts with ``rid`` in the campaign directories ``dirs``;
+    ValueError unless exactly one run matches."""
+    rid = rid.strip().lower()
+    if len(rid) < 4 or any(c not in "0123456789abcdef" for c in rid):
+        raise ValueError(f"a record id is 4 to 12 hex digits (the records' \"id\"), got {rid!r}")
+    hits: dict[str, tuple[Path, dict]] = {}
+    for d in dirs:
+        for r in load_records(d):
+            if str(r.get("id", "")).startswith(rid):
+                hits[r["id"]] = (Path(d), r)
+    if not hits:
+        raise ValueError(f"no record with id {rid!r} in {', '.join(map(str, dirs)) or 'no directory'}")
+    if len(hits) > 1:
+        raise ValueError(f"id {rid!r} is ambiguous: {', '.join(sorted(hits))}")
+    return next(iter(hits.values()))
 
 
 class ResultWriter:
@@ -76,15 +107,18 @@ class ResultWriter:
         self._f.close()
 
 
+@functools.cache
 def code_version() -> str:
-    """git HEAD (short), plus "+dirty-<sha1 of the diff>" when groundstation/ or sim_plant/ (this
-    package excepted) have uncommitted edits, so records of different code states stay apart."""
+    """git HEAD (short), plus "+dirty-<sha1 of the diff>" when the code a run executes (the
+    ground station, plant, flight software, the offline loop; not this package or the HIL
+    orchestration) has uncommitted edits, so records of different code states stay apart.
+    Computed once per process (a worker reports the code it imported)."""
     root = Path(__file__).resolve().parents[2]
     try:
         head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True,
                               text=True, timeout=10).stdout.strip()
-        diff = subprocess.run(["git", "diff", "HEAD", "--", "groundstation", "sim_plant",
-                               ":(exclude)groundstation/campaign"], cwd=root, capture_output=True,
+        diff = subprocess.run(["git", "diff", "HEAD", "--", "groundstation", "sim_plant", "satellite_fw/gnc",
+                               "testbed/sim.py", "testbed/metrics.py"], cwd=root, capture_output=True,
                               timeout=20).stdout
     except (OSError, subprocess.SubprocessError):
         return "unknown"

@@ -1,24 +1,36 @@
 """Coverage from campaign records (SPEC sect. 5, thesis Table 6.3).
 
-For each controller and failure-set size:
+A *draw* is one (seed, failure time [s]) pair: with ``--seeds N`` and
+``--failure-times LIST`` every failure set is flown N x len(LIST) times, each
+seed drawing its own sensor noise and truth errors. A *trial* is one failure
+set at one draw. For each controller and failure-set size:
 
-* **over combinations** (12 / 66 / 220 for 6DOF): a combination takes its own
-  record when it was simulated, else its class representative's
+* **over combinations** (12 / 66 / 220 for 6DOF): a trial takes its own record
+  when it was simulated, else its class representative's at the same draw
   (``expanded``: the thesis's "using the thruster symmetries"; it assumes the
-  rotated maneuver behaves like the simulated one, which ``--all`` checks);
-  ``basis`` counts measured / expanded / missing combinations;
-* **over classes** (1 / 7 / 21): a class is handled when every simulated member
-  completed;
+  rotated maneuver behaves like the simulated one, which is false for these
+  maneuvers, so such figures are labelled *extrapolated*); ``basis`` counts
+  measured / expanded / missing trials;
+* **over classes** (1 / 7 / 21): a class is handled at a draw when every
+  simulated member completed at it;
 * per maneuver and ``both`` (= completes from every selected initial
   condition, as the thesis counts "handled");
-* median completion time [s] and fuel [% of one tank] over completed runs.
+* ``rates``: the handled fractions with 95 % Wilson score intervals
+  (testbed.campaign.stats) over the trials (combinations) or class-draws; an
+  interval is given for the combinations only when no trial was extrapolated.
+  The interval treats trials as independent: the draws of one failure set
+  share its geometry, so it describes these failure sets under dispersions,
+  not other vehicles;
+* completion time [s] and fuel [% of one tank] over the completed runs, as
+  median and p95.
 """
 
 from __future__ import annotations
 
-import statistics
+from collections import defaultdict
 
-from testbed.campaign.plan import class_of, classes, combinations, run_key
+from testbed.campaign.plan import class_of, classes, combinations
+from testbed.campaign.stats import median_p95, rate
 from testbed.campaign.store import latest
 
 BOTH = "both"
@@ -29,19 +41,32 @@ def _pct(a: int, b: int) -> float:
 
 
 def _median(xs) -> float | None:
-    xs = [float(x) for x in xs if x is not None]
-    return round(statistics.median(xs), 3) if xs else None
+    return median_p95(xs)["median"]
+
+
+def draws_of(recs: dict) -> list[tuple[int, float]]:
+    """The (seed, failure time [s]) draws present in records keyed by ``record_key``."""
+    return sorted({(k[3], k[4]) for k in recs})
+
+
+def _index(recs: dict) -> dict:
+    """(failed, maneuver) -> {draw: record}."""
+    out: dict = defaultdict(dict)
+    for k, r in recs.items():
+        out[(k[1], k[2])][(k[3], k[4])] = r
+    return out
 
 
 def class_rows(recs: dict, controller: str, vehicle: str, size: int, maneuvers) -> list[dict]:
-    """Per class: representative, members, and per maneuver simulated / completed counts,
-    median completion time [s] and fuel [%] of its completed runs."""
+    """Per class: representative, members, and per maneuver simulated / completed run counts
+    (over members and draws), median completion time [s] and fuel [%] of its completed runs."""
+    idx = _index({k: r for k, r in recs.items() if k[0] == controller})
     rows = []
     for c in classes(vehicle, size):
         row = {"size": size, "class": c.index, "representative": list(c.representative),
                "members": len(c.members), "maneuvers": {}}
         for m in maneuvers:
-            rs = [recs[k] for k in (run_key(controller, f, m) for f in c.members) if k in recs]
+            rs = [r for f in c.members for r in idx.get((f, m), {}).values()]
             ok = [r for r in rs if r["completed"]]
             row["maneuvers"][m] = {"simulated": len(rs), "completed": len(ok),
                                    "errors": sum(r["status"] == "error" for r in rs),
@@ -52,36 +77,62 @@ def class_rows(recs: dict, controller: str, vehicle: str, size: int, maneuvers) 
     return rows
 
 
+def _class_handled(idx: dict, c, maneuvers, draw) -> bool:
+    """At one draw: every simulated member of the class completes from every maneuver (and at
+    least one member was simulated from each)."""
+    for m in maneuvers:
+        rs = [idx[(f, m)][draw] for f in c.members if draw in idx.get((f, m), {})]
+        if not rs or not all(r["completed"] for r in rs):
+            return False
+    return True
+
+
 def size_coverage(recs: dict, controller: str, vehicle: str, size: int, maneuvers) -> dict:
     """The coverage entry of one size (see the module docstring)."""
+    mine = {k: r for k, r in recs.items() if k[0] == controller}
+    idx = _index(mine)
+    draws = draws_of(mine) or [(0, 0.0)]
     cls = class_of(vehicle, size)
     combos = combinations(vehicle, size)
     basis = {"measured": 0, "expanded": 0, "missing": 0}
     outcome: dict[str, dict] = {m: {} for m in maneuvers}
     for f in combos:
-        kinds = []
-        for m in maneuvers:
-            own, rep = run_key(controller, f, m), run_key(controller, cls[f].representative, m)
-            r = recs.get(own) or recs.get(rep)
-            kinds.append("measured" if own in recs else "expanded" if rep in recs else "missing")
-            outcome[m][f] = bool(r and r["completed"])
-        basis[max(kinds, key=("measured", "expanded", "missing").index)] += 1
-    outcome[BOTH] = {f: all(outcome[m][f] for m in maneuvers) for f in combos}
-    rows = class_rows(recs, controller, vehicle, size, maneuvers)
-    handled = {}
+        rep = cls[f].representative
+        for d in draws:
+            kinds = []
+            for m in maneuvers:
+                own, via = idx.get((f, m), {}).get(d), idx.get((rep, m), {}).get(d)
+                r = own or via
+                kinds.append("measured" if own else "expanded" if via else "missing")
+                outcome[m][(f, d)] = bool(r and r["completed"])
+            basis[max(kinds, key=("measured", "expanded", "missing").index)] += 1
+    outcome[BOTH] = {fd: all(outcome[m][fd] for m in maneuvers) for fd in outcome[maneuvers[0]]}
+    cs = classes(vehicle, size)
+    handled, rates = {}, {}
+    measured = basis["expanded"] == 0 and basis["missing"] == 0
     for m in (*maneuvers, BOTH):
         mans = maneuvers if m == BOTH else (m,)
         n = sum(outcome[m].values())
-        k = sum(all(r["maneuvers"][x]["simulated"] and r["maneuvers"][x]["completed"] == r["maneuvers"][x]["simulated"]
-                    for x in mans) for r in rows)
-        handled[m] = {"combinations": n, "combinations_pct": _pct(n, len(combos)),
-                      "classes": k, "classes_pct": _pct(k, len(rows))}
-    sim = [r for r in recs.values() if r["controller"] == controller and len(r["failed"]) == size
-           and r["maneuver"] in maneuvers]
+        k = sum(_class_handled(idx, c, mans, d) for c in cs for d in draws)
+        handled[m] = {"combinations": n, "combinations_pct": _pct(n, len(combos) * len(draws)),
+                      "classes": k, "classes_pct": _pct(k, len(cs) * len(draws))}
+        comb = rate(n, len(combos) * len(draws))
+        if not measured:
+            comb["ci95_pct"] = None
+        rates[m] = {"combinations": {**comb, "extrapolated": not measured},
+                    "classes": rate(k, len(cs) * len(draws))}
+    sim = [r for k, r in mine.items() if len(k[1]) == size and k[2] in maneuvers]
     ok = [r for r in sim if r["completed"]]
-    return {"combinations": len(combos), "classes": len(rows), "basis": basis,
+    runs = {m: rate(sum(r["completed"] for r in sim if r["maneuver"] == m),
+                    sum(r["maneuver"] == m for r in sim)) for m in maneuvers}
+    return {"combinations": len(combos), "classes": len(cs), "basis": basis,
+            "draws": len(draws), "seeds": sorted({d[0] for d in draws}),
+            "failure_times_s": sorted({d[1] for d in draws}), "extrapolated": not measured,
             "simulated_runs": len(sim), "errors": sum(r["status"] == "error" for r in sim),
-            "refused": sum(r["status"] == "refused" for r in sim), "handled": handled,
+            "refused": sum(r["status"] == "refused" for r in sim), "handled": handled, "rates": rates,
+            "runs_completed": runs,
+            "completion_time_s": median_p95(r["completion_time_s"] for r in ok),
+            "fuel_pct": median_p95(r["fuel_pct"] for r in ok),
             "median_completion_time_s": _median(r["completion_time_s"] for r in ok),
             "median_fuel_pct": _median(r["fuel_pct"] for r in ok),
             "per_maneuver_median_completion_time_s": {
@@ -91,7 +142,8 @@ def size_coverage(recs: dict, controller: str, vehicle: str, size: int, maneuver
 def basis_note(basis: dict) -> str:
     if basis["expanded"] == 0 and basis["missing"] == 0:
         return "every combination simulated"
-    parts = [f"{basis['measured']} simulated", f"{basis['expanded']} expanded from their class representative"]
+    parts = [f"{basis['measured']} simulated",
+             f"{basis['expanded']} extrapolated (expanded from their class representative)"]
     if basis["missing"]:
         parts.append(f"{basis['missing']} missing (counted not handled)")
     return ", ".join(parts)
@@ -117,3 +169,4 @@ def coverage(records: list[dict], sizes=None, maneuvers=None, controllers=None) 
         out[ctrl] = {"vehicle": vehicle, "maneuvers": list(mans), "by_size": by_size,
                      "code": sorted({r.get("code", "unknown") for r in mine.values()})}
     return out
+
