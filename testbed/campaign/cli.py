@@ -161,7 +161,7 @@ def cmd_campaign(a) -> int:
 
 
 def cmd_rerun(a) -> int:
-    from testbed.campaign.rerun import rerun
+    from testbed.campaign.rerun import options_from_record, rerun
     from testbed.campaign.store import RESULTS, find_record
 
     dirs = [Path(d) for d in a.out] if a.out else sorted(p.parent for p in Path("out").glob(f"*/{RESULTS}"))
@@ -169,8 +169,9 @@ def cmd_rerun(a) -> int:
         if not (d / RESULTS).exists():
             raise ValueError(f"{d} has no {RESULTS} (not a campaign output directory)")
     where, rec = find_record(a.record_id, dirs)
-    print(f"rerun {rec['id']} from {where}: {rec['controller']} failed {rec['failed']} {rec['maneuver']} "
-          f"seed {rec.get('seed')} failure at {rec.get('failure_time_s', 0.0)} s", file=sys.stderr)
+    o = options_from_record(rec)  # a clear error before anything flies
+    print(f"rerun {rec['id']} from {where}: {o.controller} failed {list(o.failed)} {o.maneuver} "
+          f"seed {o.seed} failure at {o.failure_time_s:g} s", file=sys.stderr)
     r = rerun(rec)
     r["dir"] = str(where)
     if a.json:
