@@ -14,6 +14,9 @@ python3 -c 'import ensurepip, venv' >/dev/null 2>&1 || need_apt+=(python3-venv)
 # Python.h for the compiled QP loop (groundstation/mpc/_qpcore.c, built by pip install -e)
 python3 -c 'import os, sysconfig; assert os.path.exists(os.path.join(sysconfig.get_paths()["include"], "Python.h"))' \
   >/dev/null 2>&1 || need_apt+=(python3-dev)
+# libFuzzer targets and the ASan/UBSan firmware (make -C satellite_fw fuzz / asan)
+command -v clang >/dev/null 2>&1 || need_apt+=(clang)
+dpkg -s libfuzzer-14-dev >/dev/null 2>&1 || need_apt+=(libfuzzer-14-dev)
 if [ ${#need_apt[@]} -gt 0 ]; then
   echo "setup: installing Debian packages: ${need_apt[*]}" >&2
   SUDO=""; [ "$(id -u)" -eq 0 ] || SUDO=sudo

@@ -36,7 +36,7 @@ struct mav_link {
     uint32_t sent;
 };
 
-/** A verified frame (callback of mav_link_parse). frame/len: its bytes (for logs). */
+/** A verified frame (callback of mav_link_parse). frame/len: its bytes as received (for logs; valid during the call). */
 typedef void (*mav_link_rx_fn)(void *ctx, const mavlink_message_t *msg, const uint8_t *frame, size_t len);
 /** A refused frame: reason, message id (0 if unknown). */
 typedef void (*mav_link_bad_fn)(void *ctx, enum mav_reject reason, uint32_t msgid);

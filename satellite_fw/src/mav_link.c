@@ -70,11 +70,16 @@ void mav_link_parse(struct mav_link *l, const uint8_t *data, size_t len, mav_lin
     mavlink_status_t *st = mavlink_get_channel_status(CHAN_RX);
     mavlink_message_t *rxbuf = mavlink_get_channel_buffer(CHAN_RX);
     bool in_garbage = false;
+    size_t frame_start = 0; /* frames never span datagrams: each is data[frame_start..i] */
+    mavlink_signing_streams_t saved_streams;
+    uint64_t saved_timestamp = 0;
+    bool restore = false;
     for (size_t i = 0; i < len; i++) {
         if (st->parse_state == MAVLINK_PARSE_STATE_IDLE || st->parse_state == MAVLINK_PARSE_STATE_UNINIT) {
             bool start = data[i] == MAVLINK_STX || data[i] == MAVLINK_STX_MAVLINK1;
             if (!start && !in_garbage) reject(l, MAV_REJ_BAD_MAGIC, 0, bad, ctx);
             in_garbage = !start;
+            frame_start = i;
         }
         mavlink_message_t msg;
         mavlink_status_t rstat;
@@ -84,13 +89,28 @@ void mav_link_parse(struct mav_link *l, const uint8_t *data, size_t len, mav_lin
                 reject(l, MAV_REJ_MAVLINK1, msg.msgid, bad, ctx);
             } else {
                 l->accepted++;
-                if (rx) {
-                    uint8_t frame[MAVLINK_MAX_PACKET_LEN];
-                    uint16_t n = mavlink_msg_to_send_buffer(frame, &msg);
-                    rx(ctx, &msg, frame, n);
-                }
+                /* the bytes as received (a re-encoded copy would trim trailing zero payload bytes
+                 * and no longer match its CRC and signature) */
+                if (rx) rx(ctx, &msg, data + frame_start, i + 1 - frame_start);
             }
         } else if (r == MAVLINK_FRAMING_BAD_CRC || r == MAVLINK_FRAMING_BAD_SIGNATURE) {
+            /* A signed frame with a bad CRC (or an unknown id) is reported at its CRC, before its
+             * 13-byte signature block, and once more after it: count it there (one verdict per frame,
+             * the signature not rescanned as garbage; cut off inside it, it is truncated, as
+             * protocol.mavlink.FrameParser). */
+            if (st->parse_state == MAVLINK_PARSE_STATE_SIGNATURE_WAIT_BAD_CRC) {
+                /* the library checks that signature anyway and, if it verifies, records its stream and
+                 * timestamp: a refused frame must not move the replay state, so restore it after */
+                saved_streams = streams;
+                saved_timestamp = signing.timestamp;
+                restore = true;
+                continue;
+            }
+            if (restore) {
+                streams = saved_streams;
+                signing.timestamp = saved_timestamp;
+                restore = false;
+            }
             reject(l, classify(rxbuf, r), rxbuf->msgid, bad, ctx);
             st->msg_received = MAVLINK_FRAMING_INCOMPLETE;
             st->parse_state = MAVLINK_PARSE_STATE_IDLE;
