@@ -35,6 +35,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import os
 import queue
 import signal
@@ -48,7 +49,15 @@ import numpy as np
 from groundstation.mpc.controller import MPCController, MPCControllerOptions, variant_settings
 from groundstation.mpc.model import AttitudeError
 from groundstation.mpc.problem import MPCProblem
-from protocol.messages import Layout, Schedule, ScheduleAck, ScheduleRequest, SolverStatus, encode_schedule
+from protocol.messages import (
+    Layout,
+    Schedule,
+    ScheduleAck,
+    ScheduleRequest,
+    SolverStatus,
+    StateEstimate,
+    encode_schedule,
+)
 from protocol.messages import Vehicle as WireVehicle
 from sim_plant.dynamics import rest_state
 from sim_plant.vehicle import Vehicle, load_vehicle
@@ -56,6 +65,11 @@ from sim_plant.vehicle import Vehicle, load_vehicle
 GS_SYSID, GS_COMPID = 255, 190
 KEY_GS = "tfr/gs/{what}"
 KEY_CMD = "tfr/gs/cmd/{what}"
+
+
+def _finite(x, lo: float) -> bool:
+    """x is a real number (not a bool), finite and >= lo."""
+    return not isinstance(x, bool) and isinstance(x, int | float) and math.isfinite(x) and x >= lo
 
 
 @dataclass(frozen=True)
@@ -73,6 +87,18 @@ class DaemonConfig:
     attitude_error: str = "half-angle"
     mpc_overrides: dict = dataclasses.field(default_factory=dict)
     mpc_variant: str = "tuned"
+
+    def __post_init__(self):
+        if not isinstance(self.prediction, bool):
+            raise ValueError(f"prediction must be true or false, got {self.prediction!r}")
+        for name in ("compute_time_s", "margin_s"):
+            if not _finite(getattr(self, name), 0.0):
+                raise ValueError(f"{name} must be a finite number >= 0 [s], got {getattr(self, name)!r}")
+        f = self.realtime_factor
+        if f is not None and not (_finite(f, 0.0) and f > 0):
+            raise ValueError(f"realtime_factor must be a finite number > 0, got {f!r}")
+        if not isinstance(self.mpc_overrides, dict):
+            raise ValueError(f"MPC overrides must be a JSON object, got {self.mpc_overrides!r}")
 
 
 @dataclass
@@ -114,27 +140,35 @@ class GroundStation:
     def mask(self) -> np.ndarray:
         return self.operator_mask | self.sat_mask
 
-    def _build(self) -> None:
+    def _make(self, cfg: DaemonConfig, x_ref: np.ndarray, mask: np.ndarray) -> MPCController:
+        """A controller for (cfg, x_ref, mask); ValueError on any bad value, nothing stored."""
+        att = AttitudeError(cfg.attitude_error)
+        pov, cov = variant_settings(self.v, cfg.mpc_variant)
+        problem = MPCProblem.thesis(self.v, mask, attitude_error=att, **{**pov, **_overrides(cfg.mpc_overrides)})
+        ctrl = MPCController(problem, x_ref, mask, MPCControllerOptions(
+            delay_periods=problem.update_factor, prediction=cfg.prediction, deadline_s=None, **cov))
+        ctrl.variant = cfg.mpc_variant
+        return ctrl
+
+    def _build(self, cfg: DaemonConfig | None = None, x_ref: np.ndarray | None = None) -> None:
+        """Build and check the controller first, then swap it in with its settings (a refused
+        command leaves the daemon as it was)."""
+        cfg = self.cfg if cfg is None else cfg
+        x_ref = self.x_ref if x_ref is None else np.asarray(x_ref, float)
+        mask = self.mask.copy()
+        ctrl = self._make(cfg, x_ref, mask)
         prev = getattr(self, "ctrl", None)
-        att = AttitudeError(self.cfg.attitude_error)
-        pov, cov = variant_settings(self.v, self.cfg.mpc_variant)
-        problem = MPCProblem.thesis(self.v, self.mask, attitude_error=att,
-                                    **{**pov, **_overrides(self.cfg.mpc_overrides)})
-        self.c = problem.update_factor
-        self.ctrl = MPCController(problem, self.x_ref, self.mask, MPCControllerOptions(
-            delay_periods=self.c, prediction=self.cfg.prediction, deadline_s=None, **cov))
-        self.ctrl.variant = self.cfg.mpc_variant
         if prev is not None:
-            self.ctrl.warm_start = prev.warm_start
-        self._mask_used = self.mask.copy()
+            ctrl.warm_start = prev.warm_start
+        self.cfg, self.x_ref, self.ctrl, self.c = cfg, ctrl.x_ref, ctrl, ctrl.problem.update_factor
+        self._mask_used = mask
 
     @property
     def deadline_s(self) -> float:
         return self.c * self.v.period - self.cfg.margin_s
 
     def set_target(self, x_ref: np.ndarray) -> None:
-        self.x_ref = np.asarray(x_ref, float)
-        self._build()
+        self._build(x_ref=x_ref)
 
     def set_operator_failures(self, failed: list[int]) -> None:
         self.operator_mask = self.v.mask(failed)
@@ -146,8 +180,7 @@ class GroundStation:
         bad = set(mpc_kw) - set(MPCProblem.__dataclass_fields__)
         if bad:
             raise ValueError(f"unknown controller parameters {sorted(bad)}")
-        self.cfg = dataclasses.replace(self.cfg, **cfg_kw, mpc_overrides={**self.cfg.mpc_overrides, **mpc_kw})
-        self._build()
+        self._build(cfg=dataclasses.replace(self.cfg, **cfg_kw, mpc_overrides={**self.cfg.mpc_overrides, **mpc_kw}))
 
     # ------------------------------------------------------------ warm start persistence
     def state(self) -> dict:
@@ -210,7 +243,7 @@ class DaemonProcess:
         self.q: queue.Queue = queue.Queue()
         self.subs = []
         self.link = {"sent": 0, "received": 0, "acks": {}, "schedules_sent": 0, "requests": 0,
-                     "bad_requests": 0, "schedules_rejected": 0}
+                     "bad_requests": 0, "schedules_rejected": 0, "bad_frames": {}}
         self.last_clock = (0.0, time.monotonic())
 
     def put(self, what: str, obj: dict) -> None:
@@ -274,34 +307,18 @@ class DaemonProcess:
         """Handle everything the relay delivered at phase k, then report done."""
         from protocol.bus import KEY_SYNC
 
-        gs, T = self.gs, self.T
-        t_phase = k * T
+        t_phase = k * self.T
         for r in self.ep.poll(t_phase):
             self.link["received"] += 1
-            m = r.msg
-            name = m.get_type()
-            if name == "TFR_SCHEDULE_REQUEST":
-                self.link["requests"] += 1
-                try:
-                    req = ScheduleRequest.from_message(m)
-                    self._answer(req, t_phase)
-                except ValueError as e:
+            name = r.msg.get_type()
+            try:
+                self._handle(r.msg, t_phase)
+            except ValueError as e:  # every frame is decoded here: a bad one is counted, never fatal
+                if name == "TFR_SCHEDULE_REQUEST":
                     self.link["bad_requests"] += 1
-                    self.put("event", {"type": "bad-request", "k": int(m.k), "error": str(e)})
-            elif name == "TFR_STATE_ESTIMATE":
-                x = np.asarray(m.x[: gs.v.nx], float)
-                self.put("state", {"k": int(m.k), "t": m.time_us * 1e-6, "x": x.tolist(), "mode": int(m.mode),
-                                   "failure_mask": int(m.failure_mask), "x_ref": gs.x_ref.tolist()})
-            elif name == "TFR_SCHEDULE_ACK":
-                ack = ScheduleAck.from_message(m)
-                key = ack.result.name
-                self.link["acks"][key] = self.link["acks"].get(key, 0) + 1
-                self.link["schedules_rejected"] = int(ack.rejected_total)
-                self.put("ack", {"k": ack.k_now, "schedule_id": ack.schedule_id, "result": key,
-                                 "detail": ack.detail})
-            elif name == "TFR_THRUSTER_HEALTH":
-                self.put("health", {"k": int(m.k), "failed_mask": int(m.failed_mask),
-                                    "state": list(m.state[: m.n_thrusters])})
+                bad = self.link["bad_frames"]
+                bad[name] = bad.get(name, 0) + 1
+                self.put("event", {"type": "bad-frame", "message": name, "k": k, "error": str(e)})
         hb = self.ep.mod.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3)
         self.ep.send(hb, t_phase)
         self.link["sent"] = self.ep.sent
@@ -309,6 +326,31 @@ class DaemonProcess:
         if k % 5 == 0:
             self.put("link", {"k": k, **self.link})
         self.z.put(KEY_SYNC.format(who="ground"), json.dumps({"k": k}).encode())
+
+    def _handle(self, m, t_phase: float) -> None:
+        """Decode and act on one verified frame; ValueError on a frame that does not decode."""
+        gs = self.gs
+        name = m.get_type()
+        if name == "TFR_SCHEDULE_REQUEST":
+            self.link["requests"] += 1
+            self._answer(ScheduleRequest.from_message(m), t_phase)
+        elif name == "TFR_STATE_ESTIMATE":
+            st = StateEstimate.from_message(m)
+            if st.vehicle is not gs.wire:
+                raise ValueError(f"state estimate for vehicle {st.vehicle.name}, this ground flies {gs.wire.name}")
+            self.put("state", {"k": st.k, "t": st.time_us * 1e-6, "x": st.x.tolist(), "mode": int(st.mode),
+                               "failure_mask": int(st.failure_mask), "x_ref": gs.x_ref.tolist()})
+        elif name == "TFR_SCHEDULE_ACK":
+            ack = ScheduleAck.from_message(m)
+            key = ack.result.name
+            self.link["acks"][key] = self.link["acks"].get(key, 0) + 1
+            self.link["schedules_rejected"] = int(ack.rejected_total)
+            self.put("ack", {"k": ack.k_now, "schedule_id": ack.schedule_id, "result": key, "detail": ack.detail})
+        elif name == "TFR_THRUSTER_HEALTH":
+            n = int(m.n_thrusters)
+            if n != gs.v.n_thrusters:
+                raise ValueError(f"thruster health for {n} thrusters, the vehicle has {gs.v.n_thrusters}")
+            self.put("health", {"k": int(m.k), "failed_mask": int(m.failed_mask), "state": list(m.state[:n])})
 
     def _answer(self, req: ScheduleRequest, t_phase: float) -> None:
         gs = self.gs

@@ -18,7 +18,7 @@ Conventions
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import MISSING, dataclass, field
 from functools import cached_property
 from pathlib import Path
 
@@ -29,15 +29,19 @@ VEHICLE_FILES = {"6dof": "sphere_6dof.toml", "3dof": "sphere_3dof.toml"}
 
 
 def parse_thruster_ids(text: str) -> tuple[int, ...]:
-    """Comma-separated 1-based thruster ids ("9", "3,9") as a tuple; an argparse ``type``.
+    """Comma-separated 1-based thruster ids ("9", "3,9") as a tuple, "none" as () (SPEC 6b: clears a
+    scenario's failures); an argparse ``type``.
 
     Raises ``argparse.ArgumentTypeError`` naming the bad text (range checks are the vehicle's)."""
     import argparse
 
+    if text.strip().lower() == "none":
+        return ()
     try:
         return tuple(int(s) for s in text.split(",") if s.strip())
     except ValueError:
-        raise argparse.ArgumentTypeError(f"--failed takes comma-separated thruster ids, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"--failed takes comma-separated thruster ids or none, got {text!r}"
+                                         ) from None
 
 
 @dataclass(frozen=True)
@@ -78,6 +82,8 @@ class Vehicle:
     isp : specific impulse [s].
     directions : (n_thr, d) body force direction per thruster (d = 3 or 2).
     torques : (n_thr, t) torque per newton per thruster [m] (t = 3 or 1).
+    update_factor : c, control periods between MPC requests (thesis 5.3: 6DOF 4, 3DOF 2); the one
+        source of c for the MPC, the satellite (Python twin and C firmware) and the HIL run.
     """
 
     name: str
@@ -95,6 +101,7 @@ class Vehicle:
     torques: np.ndarray
     sensors: SensorNoise
     truth: TruthSpread
+    update_factor: int
     source: Path = field(default=Path())
 
     # ---------------------------------------------------------------- derived
@@ -245,31 +252,83 @@ def _arr(x) -> np.ndarray:
     return np.asarray(x, dtype=float)
 
 
+def _num(x) -> bool:
+    return not isinstance(x, bool) and isinstance(x, int | float) and np.isfinite(x)
+
+
+POSITIVE = ("mass_kg", "control_period_s", "thrust_window_s", "peak_thrust_N", "on_time_quantum_s",
+            "tank_capacity_kg", "isp_s")
+NON_NEGATIVE = ("min_on_time_s",)
+
+
+def _check(d: dict, path: Path) -> None:
+    """Types and ranges of a vehicle TOML; ValueError "PATH: key = value: must be ..." (one line)."""
+    def need(key, ok, allowed, where=d, prefix=""):
+        if key not in where:
+            raise ValueError(f"{path}: {prefix}{key} is missing: {allowed}")
+        if not ok(where[key]):
+            raise ValueError(f"{path}: {prefix}{key} = {where[key]!r}: {allowed}")
+
+    need("name", lambda x: isinstance(x, str), "must be a string")
+    need("dof", lambda x: x in (3, 6) and not isinstance(x, bool), "must be 6 or 3")
+    n_ax, n_t = (3, 3) if d["dof"] == 6 else (2, 1)
+    for key in POSITIVE:
+        need(key, lambda x: _num(x) and x > 0, "must be a finite number > 0")
+    for key in NON_NEGATIVE:
+        need(key, lambda x: _num(x) and x >= 0, "must be a finite number >= 0")
+    need("mpc_update_factor", lambda x: isinstance(x, int) and not isinstance(x, bool) and x >= 1,
+         "must be an integer >= 1 (control periods between MPC requests, thesis 5.3)")
+    need("inertia_kg_m2", lambda x: isinstance(x, list) and len(x) == n_t and all(_num(i) and i > 0 for i in x),
+         f"must be a list of {n_t} finite numbers > 0 [kg m^2]")
+    need("thruster", lambda x: isinstance(x, list) and len(x) >= 2 and all(isinstance(t, dict) for t in x),
+         "must be an array of [[thruster]] tables")
+    for i, t in enumerate(d["thruster"]):
+        pre = f"[[thruster]] #{i + 1} "
+        need("id", lambda x: isinstance(x, int) and not isinstance(x, bool), "must be an integer", t, pre)
+        need("direction", lambda x: isinstance(x, list) and len(x) == n_ax and all(map(_num, x))
+             and any(x), f"must be a non-zero list of {n_ax} finite numbers", t, pre)
+        need("torque_per_newton_m", lambda x: isinstance(x, list) and len(x) == n_t and all(map(_num, x)),
+             f"must be a list of {n_t} finite numbers [m]", t, pre)
+    for table, keys in (("sensors", SensorNoise), ("truth", TruthSpread)):
+        need(table, lambda x: isinstance(x, dict), "must be a table")
+        known = {f for f in keys.__dataclass_fields__}
+        required = {f for f, v in keys.__dataclass_fields__.items() if v.default is MISSING}
+        for key in sorted(required | set(d[table])):
+            if key not in known:
+                raise ValueError(f"{path}: [{table}] unknown key {key}; known: {', '.join(sorted(known))}")
+            need(key, lambda x, key=key: _num(x) and (x >= 0 or key == "table_slope_azimuth_deg"),
+                 "must be a finite number >= 0", d[table], f"[{table}] ")
+
+
 def load_vehicle(name_or_path: str | Path) -> Vehicle:
-    """Load a vehicle by name ("6dof", "3dof") or TOML path; ValueError on bad data."""
+    """Load a vehicle by name ("6dof", "3dof") or TOML path; ValueError (one line: file, key, what is
+    allowed) on bad data."""
     path = Path(name_or_path)
     if str(name_or_path) in VEHICLE_FILES:
         path = VEHICLE_DIR / VEHICLE_FILES[str(name_or_path)]
     if not path.is_file():
         raise ValueError(f"unknown vehicle {name_or_path!r}: choose {sorted(VEHICLE_FILES)} or a TOML path")
-    d = tomllib.loads(path.read_text())
+    try:
+        d = tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise ValueError(f"{path}: not valid TOML: {e}") from None
+    _check(d, path)
     thr = sorted(d["thruster"], key=lambda t: t["id"])
     if [t["id"] for t in thr] != list(range(1, len(thr) + 1)):
         raise ValueError(f"{path}: thruster ids must be 1..n without gaps")
     dirs = _arr([t["direction"] for t in thr])
     dirs = dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
     dof = int(d["dof"])
-    if dof not in (3, 6) or dirs.shape[1] != (3 if dof == 6 else 2):
-        raise ValueError(f"{path}: dof {dof} does not match direction length {dirs.shape[1]}")
     v = Vehicle(
         name=d["name"], dof=dof, mass=float(d["mass_kg"]), inertia=_arr(d["inertia_kg_m2"]),
         period=float(d["control_period_s"]), window=float(d["thrust_window_s"]),
         peak_thrust=float(d["peak_thrust_N"]), on_time_quantum=float(d["on_time_quantum_s"]),
         min_on_time=float(d["min_on_time_s"]), tank_capacity=float(d["tank_capacity_kg"]),
         isp=float(d["isp_s"]), directions=dirs, torques=_arr([t["torque_per_newton_m"] for t in thr]),
-        sensors=SensorNoise(**d["sensors"]), truth=TruthSpread(**d["truth"]), source=path,
+        sensors=SensorNoise(**d["sensors"]), truth=TruthSpread(**d["truth"]),
+        update_factor=int(d["mpc_update_factor"]), source=path,
     )
     if not 0 < v.window <= v.period:
-        raise ValueError(f"{path}: thrust window must be in (0, period]")
+        raise ValueError(f"{path}: thrust_window_s = {v.window!r}: must be in (0, control_period_s]")
     _ = v.pairs  # validates the pairing
     return v

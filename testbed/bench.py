@@ -290,7 +290,11 @@ def run(reps: int = 20, slow_reps: int = 1, ipopt_reps: int = 10, budget_s: floa
     """Every instance with every solver, interleaved (``_interleaved``). Repetitions: ``reps``
     for the project's SQP, ``slow_reps`` for SLSQP, up to ``ipopt_reps`` for each CasADi
     solver but no more than fit in ``budget_s`` (a solver taking ~1 s, sqpmethod diverging
-    on B_ii, gets 1), so that the whole run stays under a minute on 2 cores."""
+    on B_ii, gets 1), so that the whole run stays under a minute on 2 cores. Each count >= 1 (a median
+    needs a solve); ValueError naming the flag otherwise."""
+    for flag, n in (("--repeats", reps), ("--slow-repeats", slow_reps), ("--ipopt-repeats", ipopt_reps)):
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise ValueError(f"bench mpc {flag} {n}: must be an integer >= 1 (solves per instance)")
     # single-threaded BLAS as the controller uses it (groundstation.mpc.blas) and as the
     # reference run did (mpc-benchmark.md); 2 OpenBLAS threads on these 30 x 30 matrices
     # only add wake-up latency, and badly so when another process loads the second core

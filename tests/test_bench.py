@@ -61,3 +61,17 @@ def test_comparison_picks_the_fastest_converging_reference():
     # a is infeasible, c at another local optimum: b is the fastest reference that converged
     assert (c["fastest_reference"], c["reference_ms"], c["ratio"], c["sqp_converged"]) == ("b", 3.0, 1.5, True)
     assert compare({"sqp": row(2.0), "a": row(1.0, viol=1.0)})["fastest_reference"] is None
+
+
+def test_zero_repeats_is_refused_with_one_line():
+    """Issue 11 item 6: `bench mpc --repeats 0` raised KeyError; now exit 2, one line naming the flag."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    for flag in ("--repeats", "--slow-repeats", "--ipopt-repeats"):
+        r = subprocess.run([sys.executable, "-m", "testbed.cli", "bench", "mpc", flag, "0"], capture_output=True,
+                           text=True, cwd=Path(__file__).resolve().parents[1], timeout=120)
+        assert r.returncode == 2 and r.stdout == ""
+        assert r.stderr.strip().splitlines() == [f"tfr-hil: error: bench mpc {flag} 0: must be an integer >= 1 "
+                                                 "(solves per instance)"]

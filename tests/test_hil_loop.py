@@ -142,3 +142,27 @@ def test_firmware_satellite_gives_a_clear_error_when_not_built(tmp_path, monkeyp
     monkeypatch.setattr(orchestrator, "FIRMWARE_BIN", tmp_path / "missing" / "tfr_fw")
     with pytest.raises(HilError, match="C firmware"):
         run_hil(replace(SIX, satellite=replace(SIX.satellite, kind="firmware")), tmp_path)
+
+
+def test_ground_dying_unplanned_fails_the_run(tmp_path):
+    """Issue 11 item 3: the orchestrator did not watch the ground process, so a run whose ground
+    daemon died went on and exited 0. A death no scenario event planned is a HilError (exit 3)."""
+    import os
+    import signal
+    import threading
+    import time
+
+    def kill_ground_once_it_answers():
+        t_end = time.monotonic() + 120
+        while time.monotonic() < t_end:
+            tl = tmp_path / "timeline.jsonl"
+            if (tmp_path / "ground.ready").exists() and tl.exists() and '"tfr/gs/solver"' in tl.read_text():
+                os.kill(json.loads((tmp_path / "ground.ready").read_text())["pid"], signal.SIGKILL)
+                return
+            time.sleep(0.05)
+
+    th = threading.Thread(target=kill_ground_once_it_answers, daemon=True)
+    th.start()
+    with pytest.raises(HilError, match="ground exited unexpectedly"):
+        run_hil(replace(SIX, duration_s=60.0), tmp_path)
+    th.join(5)

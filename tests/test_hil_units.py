@@ -141,13 +141,67 @@ def test_ground_refuses_nan_request_and_answers_valid_one():
         gs.handle_request(replace(req, k=4, on_time_s=np.zeros((3, 6))), 4.0)
 
 
+@pytest.mark.parametrize("cmd", [
+    ("params", {"Q": [1.0, 2.0]}), ("params", {"margin_s": "abc"}), ("params", {"attitude_error": "cos"}),
+    ("params", {"horizon": 0}), ("target", np.full(6, math.nan)), ("target", np.zeros(4))],
+    ids=["Q-shape", "margin-type", "attitude-error", "horizon", "target-nan", "target-shape"])
+def test_refused_command_leaves_the_ground_station_as_it_was(cmd):
+    """Issue 11 item 2: a refused set_params / set_target stored its bad value first, and the next
+    failure-mask change rebuilt the MPC from it: every request failed. Build, check, then swap."""
+    v = load_vehicle("3dof")
+    gs = GroundStation(v, maneuver(3)[1])
+    cfg, x_ref, ctrl = gs.cfg, gs.x_ref.copy(), gs.ctrl
+    what, val = cmd
+    with pytest.raises(ValueError):
+        gs.set_params(val) if what == "params" else gs.set_target(val)
+    assert gs.cfg == cfg and np.array_equal(gs.x_ref, x_ref) and gs.ctrl is ctrl
+    req = ScheduleRequest(0, 0, WV.THREEDOF, np.zeros(6), np.zeros((2, 6)), failure_mask=1 << 4)
+    out = gs.handle_request(req, 0.0)  # a new failure mask: the MPC is rebuilt from the kept settings
+    assert out is not None and out.mask == [5] and np.all(np.isfinite(out.schedule.u))
+    gs.set_params({"margin_s": 0.25})  # a good command still applies
+    assert gs.cfg.margin_s == 0.25 and gs.deadline_s == pytest.approx(2 * v.period - 0.25)
+
+
+def test_ground_counts_frames_that_do_not_decode_and_keeps_running():
+    """Issue 11 item 3: an ack with an unknown result code raised in ScheduleAck.from_message outside
+    any guard and the daemon exited. Every frame is decoded inside the counted-rejection path: real
+    signed frames over loopback UDP, a real Zenoh session."""
+    from groundstation.daemon import DaemonProcess
+    from protocol.bus import open_zenoh
+    from protocol.mavlink import MavlinkEndpoint, SigningConfig
+    from protocol.messages import ScheduleAck, ScheduleResult, StateEstimate
+    from testbed.hil.orchestrator import free_port
+
+    v = load_vehicle("3dof")
+    key = bytes(range(32))
+    z = open_zenoh(listen=[f"tcp/127.0.0.1:{free_port()}"], mode="peer")
+    ground = MavlinkEndpoint(255, 190, SigningConfig(key, link_id=2))
+    sat = MavlinkEndpoint(1, 1, SigningConfig(key, link_id=1), peer=ground.address)
+    ground.peer = sat.address
+    try:
+        proc = DaemonProcess(GroundStation(v, maneuver(3)[1]), ground, z, None, "relay", v.period)
+        bad_ack = ScheduleAck(0, 1, 2, 0, ScheduleResult.ACCEPTED).to_message()
+        bad_ack.result = 99  # no such TFR_SCHEDULE_RESULT
+        bad_state = StateEstimate(0, 0, WV.THREEDOF, np.zeros(6)).to_message()
+        bad_state.vehicle = 7  # no such TFR_VEHICLE
+        for m in (bad_ack, bad_state, ScheduleAck(0, 1, 2, 0, ScheduleResult.LATE).to_message()):
+            sat.send(m, 0.0)
+        proc.phase(0)  # used to raise ValueError: 99 is not a valid ScheduleResult
+        assert proc.link["bad_frames"] == {"TFR_SCHEDULE_ACK": 1, "TFR_STATE_ESTIMATE": 1}
+        assert proc.link["acks"] == {"LATE": 1} and proc.link["received"] == 3
+    finally:
+        sat.close()
+        ground.close()
+        z.close()
+
+
 def test_scenario_errors_are_clear(tmp_path):
     p = tmp_path / "bad.toml"
     p.write_text('vehicle = "6dof"\nduraton_s = 3\n')
     with pytest.raises(ValueError, match="unknown keys.*duraton_s"):
         scn.load(p)
     p.write_text('[clock]\nmode = "fast"\n')
-    with pytest.raises(ValueError, match="clock mode"):
+    with pytest.raises(ValueError, match=r"\[clock\] mode = .fast.: must be one of lockstep, paced, realtime"):
         scn.load(p)
     with pytest.raises(ValueError, match="not found"):
         scn.load(tmp_path / "missing.toml")

@@ -122,6 +122,22 @@ def test_solve_rejects_bad_state():
         inst.problem.solve(np.full(13, np.nan), inst.x_ref)
 
 
+def test_nan_warm_start_is_counted_and_logged(caplog):
+    """Issue 11 item 6: non-finite warm-start entries were silently zeroed. They are counted in the
+    result and logged; the solve equals the one from the same start with those entries at 0."""
+    inst = instances()[0]
+    P, m = inst.problem.horizon, inst.problem.n_controls
+    w = np.full((P, m), 0.005)
+    w[1, 2], w[3, 0] = np.nan, np.inf
+    with caplog.at_level("WARNING", logger="groundstation.mpc.problem"):
+        res = inst.problem.solve(inst.x0, inst.x_ref, warm_start=w)
+    assert res.warm_start_nonfinite == 2
+    assert any("2 non-finite entries" in r.getMessage() for r in caplog.records)
+    ref = inst.problem.solve(inst.x0, inst.x_ref, warm_start=np.where(np.isfinite(w), w, 0.0))
+    assert ref.warm_start_nonfinite == 0
+    assert np.array_equal(res.U, ref.U)
+
+
 # ---------------------------------------------------------------- windowed actuation (issue 5, plant timing)
 def _windowed(name, substeps=None):
     from groundstation.mpc.problem import Actuation

@@ -10,6 +10,7 @@ the solver.
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass, field
 from enum import Enum
@@ -20,6 +21,8 @@ from groundstation.mpc.model import AttitudeError, Model, terminal_rows
 from groundstation.mpc.sqp import Evaluation, HessianKind, SQPOptions, SQPStatus, sqp
 from sim_plant.dynamics import RigidBodyParams, params_from_vehicle
 from sim_plant.vehicle import Vehicle
+
+_log = logging.getLogger(__name__)
 
 
 class Actuation(Enum):
@@ -218,7 +221,10 @@ class MPCProblem:
             w = np.asarray(warm_start, dtype=float)
             if w.shape != (P, m):
                 raise ValueError(f"warm_start must have shape ({P}, {m}), got {w.shape}")
-            z0 = np.nan_to_num(w / s).ravel()
+            bad = int(np.count_nonzero(~np.isfinite(w)))
+            if bad:  # counted in the result and logged, then replaced by 0 (no thrust)
+                _log.warning("warm start has %d non-finite entries of %d; replaced by 0", bad, w.size)
+            z0 = (np.where(np.isfinite(w), w, 0.0) / s).ravel()
         cw = mdl.sqrtQ[mdl.rows]          # constraints scaled like the residuals
 
         opts = options or self.sqp
@@ -268,7 +274,8 @@ class MPCProblem:
         r, _, c, _, X = mdl.evaluate(z, False)
         return MPCResult(status=res.status, U=U, X=X, cost=float(r @ r),
                          violation=float(np.max(np.abs(c), initial=0.0)), iterations=its,
-                         wall_time=time.perf_counter() - t0, terminal_residual=c, qp_iterations=qits)
+                         wall_time=time.perf_counter() - t0, terminal_residual=c, qp_iterations=qits,
+                         warm_start_nonfinite=0 if warm_start is None else bad)
 
 
 @dataclass
@@ -289,6 +296,8 @@ class MPCResult:
     wall_time: float
     terminal_residual: np.ndarray
     qp_iterations: int = 0
+    warm_start_nonfinite: int = 0
+    """Non-finite warm-start entries replaced by 0 (also logged as a warning)."""
 
 
 __all__ = ["MPCProblem", "MPCResult", "Actuation", "substep_schedule", "TerminalKind", "AttitudeError",

@@ -21,7 +21,7 @@ def add_run_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--clock", choices=["lockstep", "paced", "realtime"], default=None)
     p.add_argument("--factor", type=float, default=None, help="paced: sim seconds per wall second")
     p.add_argument("--vehicle", choices=["6dof", "3dof"], default=None)
-    p.add_argument("--controller", default=None, help="mpc (the ground MPC)")
+    p.add_argument("--controller", choices=["mpc"], default=None, help="mpc (the ground MPC)")
     p.add_argument("--failed", type=_ids, default=None, help="failed-off thruster ids, e.g. 9 or 3,9")
     p.add_argument("--maneuver", choices=["representative", "reverse"], default=None)
     p.add_argument("--duration", type=float, default=None, help="run length [s sim]")
@@ -38,10 +38,10 @@ def add_run_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/<scenario>-<time>)")
 
 
-def cmd_run(a) -> int:
-    from testbed.cli import print_summary
+def scenario_from_args(a):
+    """The scenario `run` flies: the TOML (or the embedded default) with every flag applied (SPEC 6a:
+    `run` takes the `sim` flags); ValueError with one line on any bad value."""
     from testbed.hil import scenario as scn
-    from testbed.hil.orchestrator import HilError, run_hil
 
     sc = scn.load(a.scenario)
     sc = scn.with_overrides(sc, vehicle=a.vehicle, maneuver=a.maneuver, duration_s=a.duration, seed=a.seed,
@@ -53,6 +53,14 @@ def cmd_run(a) -> int:
     if a.delay_periods is not None and a.delay_periods != c:
         raise ValueError(f"--delay-periods {a.delay_periods}: in `run` the delay is real, the MPC's update "
                          f"factor c = {c} for {sc.vehicle}")
+    return sc
+
+
+def cmd_run(a) -> int:
+    from testbed.cli import print_summary
+    from testbed.hil.orchestrator import HilError, run_hil
+
+    sc = scenario_from_args(a)
     out = a.out or Path("runs") / f"{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
@@ -83,14 +91,19 @@ def _passthrough(module: str):
     return run
 
 
+PASSTHROUGH = (("plant", "sim_plant.process", "the plant process alone (clock owner)"),
+               ("satellite", "satellite_fw.emulated.process", "the emulated satellite alone"),
+               ("groundstation", "groundstation.daemon", "the ground-station MPC daemon alone"),
+               ("relay", "testbed.hil.relay", "the link relay alone"))
+"""Subcommands that hand every argument to one process's own parser (testbed/cli.py dispatches them
+before its own parsing: argparse's REMAINDER does not take a leading --flag)."""
+
+
 def add_parser(sub) -> None:
     p = sub.add_parser("run", help="the whole HIL loop as separate processes (scenario TOML)")
     add_run_flags(p)
     p.set_defaults(func=cmd_run)
-    for name, module, help_ in (("plant", "sim_plant.process", "the plant process alone (clock owner)"),
-                                ("satellite", "satellite_fw.emulated.process", "the emulated satellite alone"),
-                                ("groundstation", "groundstation.daemon", "the ground-station MPC daemon alone"),
-                                ("relay", "testbed.hil.relay", "the link relay alone")):
+    for name, module, help_ in PASSTHROUGH:
         q = sub.add_parser(name, help=help_, add_help=False)
         q.add_argument("rest", nargs=argparse.REMAINDER)
         q.set_defaults(func=_passthrough(module))

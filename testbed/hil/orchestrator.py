@@ -249,7 +249,7 @@ def run_hil(sc: Scenario, out: Path, progress=None, wall_timeout_s: float | None
         # before period 0 (--require), so no start-up race can fly a run without them.
         (out / "start").write_text("go")
         wall = _supervise(sc, pg, rec, z, gs_cmd, sat["port"], v, c,
-                          wall_timeout_s or max(600.0, 20.0 * sc.duration_s))
+                          wall_timeout_s or max(600.0, 20.0 * sc.duration_s), out)
         time.sleep(0.3)  # last relay/ground samples
     finally:
         pg.stop_all()
@@ -266,7 +266,8 @@ def _prepare_out(out: Path) -> Path:
 
     out.mkdir(parents=True, exist_ok=True)
     (out / "logs").mkdir(exist_ok=True)
-    for stale in ("ground_state.json", "plant.ready", "relay.ready", "ground.ready", "sat.ready", "start"):
+    for stale in ("ground_state.json", "plant.json", "plant.ready", "relay.ready", "ground.ready", "sat.ready",
+                  "start"):
         (out / stale).unlink(missing_ok=True)
     key_file = out / "link.key"
     if not key_file.exists():
@@ -314,14 +315,15 @@ def _satellite_args(sc: Scenario, out: Path, can_pty: str, mav_peer: int, key_fi
 
 
 def _supervise(sc: Scenario, pg: ProcessGroup, rec: Recorder, z, gs_cmd, sat_port: int, v, c: int,
-               wall_timeout_s: float) -> float:
+               wall_timeout_s: float, out: Path) -> float:
     """Watch the run until the plant exits: fire the scenario's events, restart a killed ground
-    station when its event says so, stop on a crashed process or the wall limit. Returns the
-    wall time [s] of the flight."""
+    station when its event says so, stop on any process that dies unplanned (``_check_alive``) or
+    the wall limit. Returns the wall time [s] of the flight."""
     from protocol.bus import KEY_INJECT, put_json
 
     started = wall0 = time.monotonic()
     fired: set[int] = set()
+    killed: set[str] = set()  # children stopped on purpose by a scenario event
     restarts: list[float] = []
     plant_p = pg.children["plant"].proc
     while plant_p.poll() is None:
@@ -332,22 +334,35 @@ def _supervise(sc: Scenario, pg: ProcessGroup, rec: Recorder, z, gs_cmd, sat_por
                 continue
             fired.add(i)
             _fire(ev, pg, gs_cmd, z, sat_port, v, int(t / v.period) + c, KEY_INJECT, put_json, rec)
-            if ev.type == "kill-ground" and ev.restart:
-                restarts.append(ev.at_s + ev.down_s)
+            if ev.type == "kill-ground":
+                killed.add("ground")
+                if ev.restart:
+                    restarts.append(ev.at_s + ev.down_s)
         if restarts and t >= restarts[0]:
             restarts.pop(0)
             rec.events.append({"type": "orchestrator:restart-ground", "t": t})
             pg.start("ground", gs_cmd)
-        for name in ("satellite", "relay"):
-            if pg.children[name].proc.poll() not in (None, 0):
-                raise HilError(f"{name} exited (code {pg.children[name].proc.returncode}) "
-                               f"at t = {t:g} s:\n{pg.tail(name)}")
+            killed.discard("ground")
+        _check_alive(pg, killed, plant_p, out, t)
         if time.monotonic() - started > wall_timeout_s:
             raise HilError(f"run exceeded {wall_timeout_s:g} s wall at t = {t:g} s")
     wall = time.monotonic() - wall0
     if plant_p.returncode != 0:
         raise HilError(f"plant exited with code {plant_p.returncode}:\n{pg.tail('plant')}")
     return wall
+
+
+def _check_alive(pg: ProcessGroup, killed: set[str], plant_p, out: Path, t: float) -> None:
+    """HilError if a child other than the plant has exited while the run is on (a child a scenario
+    event killed aside). The run is over once the plant has written plant.json (it does so before it
+    closes the CAN pty, which may end the satellite)."""
+    for name in ("satellite", "relay", "ground"):
+        if name in killed or pg.children[name].proc.poll() is None:
+            continue
+        if plant_p.poll() is not None or (out / "plant.json").exists():
+            return
+        raise HilError(f"{name} exited unexpectedly (code {pg.children[name].proc.returncode}) at t = {t:g} s "
+                       f"sim:\n{pg.tail(name)}")
 
 
 def _fire(ev, pg, gs_cmd, z, sat_port, v, k_next, key_inject, put_json, rec) -> None:

@@ -52,19 +52,143 @@ Unknown keys are errors (typos must not pass silently).
 
 from __future__ import annotations
 
+import math
 import tomllib
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
 
 SCENARIO_DIR = Path(__file__).resolve().parents[2] / "scenarios"
 CLOCK_MODES = ("lockstep", "paced", "realtime")
 EVENT_TYPES = ("kill-ground", "inject", "forge-schedule")
+FAILURE_MODES = ("stuck-off", "stuck-on", "degraded", "misaligned")
+"""sim_plant.thrusters.FailureMode values (the plant's failure models)."""
 
 
+# ---------------------------------------------------------------- value rules
+# Each rule checks one value and returns it normalised (TOML ints become floats for
+# float fields), or raises ValueError("must be ..."): the caller adds file and key.
+def _kind(x) -> str:
+    return {bool: "a boolean", int: "an integer", float: "a number", str: "a string"}.get(
+        type(x), f"a {type(x).__name__}")
+
+
+def _one_of(*choices):
+    def rule(x):
+        if x not in choices:
+            raise ValueError(f"must be one of {', '.join(map(str, choices))}")
+        return x
+    return rule
+
+
+def _number(lo: float = -math.inf, hi: float = math.inf, lo_open: bool = False, allow_inf: bool = False,
+            unit: str = ""):
+    """A finite number in [lo, hi] ((lo, hi] with lo_open); inf allowed only with allow_inf."""
+    what = (f"{'> ' if lo_open else '>= '}{lo:g}" if lo > -math.inf else "") + \
+        (f"{' and ' if lo > -math.inf else ''}<= {hi:g}" if hi < math.inf else "")
+    text = f"must be a {'' if allow_inf else 'finite '}number{' ' + what if what else ''}{' ' + unit if unit else ''}"
+
+    def rule(x):
+        if isinstance(x, bool) or not isinstance(x, int | float):
+            raise ValueError(f"{text} (got {_kind(x)})")
+        x = float(x)
+        if math.isnan(x) or (math.isinf(x) and not allow_inf) or x < lo or x > hi or (lo_open and x == lo):
+            raise ValueError(text)
+        return x
+    return rule
+
+
+def _integer(lo: int, hi: int | None = None, optional: bool = False):
+    text = f"must be an integer >= {lo}" + (f" and <= {hi}" if hi is not None else "")
+
+    def rule(x):
+        if x is None and optional:
+            return None
+        if isinstance(x, bool) or not isinstance(x, int):
+            raise ValueError(f"{text} (got {_kind(x)})")
+        if x < lo or (hi is not None and x > hi):
+            raise ValueError(text)
+        return x
+    return rule
+
+
+def _bool(x):
+    if not isinstance(x, bool):
+        raise ValueError(f"must be true or false (got {_kind(x)})")
+    return x
+
+
+def _text(x):
+    if not isinstance(x, str):
+        raise ValueError(f"must be a string (got {_kind(x)})")
+    return x
+
+
+def _table(x):
+    if not isinstance(x, dict):
+        raise ValueError(f"must be a table (got {_kind(x)})")
+    return x
+
+
+LINK_PROBABILITIES = ("loss", "duplicate", "reorder")
+
+
+def _link(x):
+    """[link] (both directions) with optional [link.up] / [link.down]: protocol.link_emulator.LinkConfig keys."""
+    from protocol.link_emulator import LinkConfig
+
+    _table(x)
+    known = {f.name for f in fields(LinkConfig)}
+    for part, d in [("", x), *((f"{k}.", x[k]) for k in ("up", "down") if k in x)]:
+        _table(d)
+        for k, val in d.items():
+            if not part and k in ("up", "down"):
+                continue
+            if k not in known:
+                raise ValueError(f"unknown key {part}{k}; known: {', '.join(sorted(known))}")
+            try:
+                if k == "outages":
+                    _outages(val)
+                elif k in LINK_PROBABILITIES:
+                    _number(0.0, 1.0)(val)
+                elif k in ("overhead_bytes", "queue_bytes"):
+                    _integer(int(k == "queue_bytes"))(val)
+                elif k == "in_order":
+                    _bool(val)
+                else:
+                    _number(0.0, allow_inf=k == "bandwidth_bps", lo_open=k == "bandwidth_bps")(val)
+            except ValueError as e:
+                raise ValueError(f"{part}{k} = {val!r}: {e}") from None
+    return x
+
+
+def _outages(x):
+    ok = isinstance(x, list) and all(
+        isinstance(o, list) and len(o) == 2 and all(not isinstance(t, bool) and isinstance(t, int | float)
+                                                    and math.isfinite(t) for t in o) and 0 <= o[0] < o[1]
+        for o in x)
+    if not ok:
+        raise ValueError("must be a list of [start, end] pairs [s sim] with 0 <= start < end")
+    return x
+
+
+def _checked(obj, rules: dict) -> None:
+    """Apply ``rules`` (field -> rule) to a frozen dataclass in place; ValueError "key = value: must be ..."."""
+    for name, rule in rules.items():
+        val = getattr(obj, name)
+        try:
+            object.__setattr__(obj, name, rule(val))
+        except ValueError as e:
+            raise ValueError(f"{name} = {val!r}: {e}") from None
+
+
+# ---------------------------------------------------------------- the scenario
 @dataclass(frozen=True)
 class ClockSpec:
     mode: str = "lockstep"
     factor: float = 10.0
+
+    def __post_init__(self):
+        _checked(self, {"mode": _one_of(*CLOCK_MODES), "factor": _number(0.0, lo_open=True)})
 
 
 @dataclass(frozen=True)
@@ -77,6 +201,11 @@ class ControllerSpec:
     mpc: dict = field(default_factory=dict)
     mpc_variant: str = "tuned"                # "tuned" | "thesis" (groundstation.mpc.controller)
 
+    def __post_init__(self):
+        _checked(self, {"name": _text, "prediction": _bool, "compute_time_s": _number(0.0, unit="s"),
+                        "margin_s": _number(0.0, unit="s"), "attitude_error": _one_of("half-angle", "sin"),
+                        "mpc": _table, "mpc_variant": _one_of("tuned", "thesis")})
+
 
 @dataclass(frozen=True)
 class FailureSpec:
@@ -85,6 +214,10 @@ class FailureSpec:
     start_time_s: float = 0.0
     thrust_factor: float = 1.0
 
+    def __post_init__(self):
+        _checked(self, {"thruster": _integer(1), "mode": _one_of(*FAILURE_MODES),
+                        "start_time_s": _number(0.0, unit="s"), "thrust_factor": _number(0.0, 1.0)})
+
 
 @dataclass(frozen=True)
 class SatelliteSpec:
@@ -92,6 +225,11 @@ class SatelliteSpec:
     safe_mode: str = "fallback"
     link_timeout_s: float = 3.0
     hold_periods: int | None = None
+
+    def __post_init__(self):
+        _checked(self, {"kind": _one_of("emulated", "firmware"), "safe_mode": _one_of("fallback", "null"),
+                        "link_timeout_s": _number(0.0, lo_open=True, unit="s"),
+                        "hold_periods": _integer(1, optional=True)})
 
 
 @dataclass(frozen=True)
@@ -106,6 +244,11 @@ class EventSpec:
     down_s: float = 0.0
     thruster: int = 0
     mode: str = "stuck-off"
+
+    def __post_init__(self):
+        _checked(self, {"type": _one_of(*EVENT_TYPES), "at_s": _number(0.0, unit="s"), "restart": _bool,
+                        "down_s": _number(0.0, unit="s"), "thruster": _integer(0 if self.type != "inject" else 1),
+                        "mode": _one_of(*FAILURE_MODES)})
 
 
 @dataclass(frozen=True)
@@ -126,28 +269,23 @@ class Scenario:
     source: str = "<embedded default>"
 
     def __post_init__(self):
-        if self.vehicle not in ("6dof", "3dof"):
-            raise ValueError(f"scenario vehicle must be 6dof or 3dof, got {self.vehicle!r}")
-        if self.clock.mode not in CLOCK_MODES:
-            raise ValueError(f"clock mode must be one of {CLOCK_MODES}, got {self.clock.mode!r}")
-        if not self.clock.factor > 0:
-            raise ValueError(f"clock factor must be > 0, got {self.clock.factor}")
-        if not self.duration_s > 0:
-            raise ValueError(f"duration must be > 0 s, got {self.duration_s}")
+        _checked(self, {"name": _text, "vehicle": _one_of("6dof", "3dof"),
+                        "maneuver": _one_of("representative", "reverse"),
+                        "duration_s": _number(0.0, lo_open=True, unit="s"), "seed": _integer(0),
+                        "noise": _bool, "truth_errors": _bool})
+        try:
+            _link(self.link)
+        except ValueError as e:
+            raise ValueError(f"[link] {e}") from None
         if self.controller.name != "mpc":
-            raise ValueError(f"the HIL ground station runs the MPC (controller 'mpc'), got "
-                             f"{self.controller.name!r}; baseline controllers run offline with `tfr-hil sim`")
-        if self.controller.mpc_variant not in ("tuned", "thesis"):
-            raise ValueError(f"controller mpc_variant must be tuned or thesis, got {self.controller.mpc_variant!r}")
-        if self.satellite.kind not in ("emulated", "firmware"):
-            raise ValueError(f"satellite kind must be emulated or firmware, got {self.satellite.kind!r}")
-        for e in self.events:
-            if e.type not in EVENT_TYPES:
-                raise ValueError(f"event type must be one of {EVENT_TYPES}, got {e.type!r}")
+            raise ValueError(f"controller name = {self.controller.name!r}: the HIL ground station runs the "
+                             "MPC, must be mpc (baseline controllers run offline with `tfr-hil sim`)")
         n = 12 if self.vehicle == "6dof" else 6
-        for f in (*self.failures, *(e for e in self.events if e.type == "inject")):
-            if not 1 <= f.thruster <= n:
-                raise ValueError(f"thruster {f.thruster} out of range 1..{n} for {self.vehicle}")
+        for what, items in (("failures", self.failures), ("events", self.events)):
+            for i, f in enumerate(items):
+                if (what == "failures" or f.type == "inject") and not 1 <= f.thruster <= n:
+                    raise ValueError(f"[[{what}]] #{i + 1} thruster = {f.thruster}: must be 1..{n} for "
+                                     f"{self.vehicle}")
 
     @property
     def failed(self) -> list[int]:
@@ -159,24 +297,41 @@ class Scenario:
         return {"up": {**base, **self.link.get("up", {})}, "down": {**base, **self.link.get("down", {})}}
 
 
-def _build(cls, d: dict, where: str):
-    names = {f.name for f in fields(cls)}
+def _build(cls, d, where: str, **extra):
+    """cls(**d) with the file and table named in every error: ``where`` is "FILE:" or "FILE: [table]"."""
+    if not isinstance(d, dict):
+        raise ValueError(f"{where} must be a table (got {_kind(d)})")
+    names = {f.name for f in fields(cls)} - set(extra)
     bad = set(d) - names
     if bad:
-        raise ValueError(f"{where}: unknown keys {sorted(bad)}; known: {sorted(names)}")
-    return cls(**d)
+        raise ValueError(f"{where} unknown keys {sorted(bad)}; known: {sorted(names)}")
+    missing = {f.name for f in fields(cls) if f.default is MISSING and f.default_factory is MISSING} - set(d)
+    if missing:
+        raise ValueError(f"{where} missing keys {sorted(missing)}")
+    try:
+        return cls(**d, **extra)
+    except ValueError as e:
+        raise ValueError(f"{where} {e}") from None
+
+
+def _array(d: dict, key: str, where: str) -> list:
+    val = d.get(key, [])
+    if not isinstance(val, list):
+        raise ValueError(f"{where} {key} must be an array of tables [[{key}]] (got {_kind(val)})")
+    return val
 
 
 def from_dict(d: dict, source: str = "<dict>") -> Scenario:
+    """A Scenario from a parsed TOML table; ValueError "SOURCE: [where] key = value: must be ..." (one line)."""
     d = dict(d)
     sub = {"clock": ClockSpec, "controller": ControllerSpec, "satellite": SatelliteSpec}
     for key, cls in sub.items():
         if key in d:
-            d[key] = _build(cls, d[key], f"{source} [{key}]")
-    d["failures"] = tuple(_build(FailureSpec, f, f"{source} [[failures]]") for f in d.get("failures", ()))
-    d["events"] = tuple(_build(EventSpec, e, f"{source} [[events]]") for e in d.get("events", ()))
-    d["source"] = source
-    return _build(Scenario, d, source)
+            d[key] = _build(cls, d[key], f"{source}: [{key}]")
+    for key, cls in (("failures", FailureSpec), ("events", EventSpec)):
+        d[key] = tuple(_build(cls, f, f"{source}: [[{key}]] #{i + 1}")
+                       for i, f in enumerate(_array(d, key, f"{source}:")))
+    return _build(Scenario, d, f"{source}:", source=source)
 
 
 DEFAULT_PATH = Path(__file__).with_name("default.toml")
@@ -196,10 +351,21 @@ def load(path: str | Path | None) -> Scenario:
 
 
 def with_overrides(s: Scenario, **kw) -> Scenario:
-    """Apply CLI overrides (None = keep); nested: clock_mode, factor, prediction, satellite_kind."""
-    top = {k: v for k, v in kw.items() if v is not None and k in {f.name for f in fields(Scenario)}}
+    """Apply CLI overrides (None = keep); nested: clock_mode, factor, prediction, controller, attitude_error,
+    mpc_variant, satellite_kind. ``failed`` () clears the failures (`--failed none`, SPEC 6b).
+
+    A new ``vehicle`` without ``failed`` carries the scenario's failures (and injections) over to the
+    same physical thruster of the other vehicle (force direction and torque in the plane; 6DOF 9 is
+    3DOF 5, digest sect. 2); a thruster without a counterpart is an error naming ``--failed``."""
+    top = {k: kw[k] for k in ("vehicle", "maneuver", "duration_s", "seed", "noise", "truth_errors")
+           if kw.get(k) is not None}
     if kw.get("failed") is not None:
         top["failures"] = tuple(FailureSpec(int(t)) for t in kw["failed"])
+    elif kw.get("vehicle") not in (None, s.vehicle):
+        top["failures"] = tuple(replace(f, thruster=counterpart(s.vehicle, kw["vehicle"], f.thruster))
+                                for f in s.failures)
+        top["events"] = tuple(replace(e, thruster=counterpart(s.vehicle, kw["vehicle"], e.thruster))
+                              if e.type == "inject" else e for e in s.events)
     clock = s.clock
     if kw.get("clock_mode") is not None:
         clock = replace(clock, mode=kw["clock_mode"])
@@ -216,3 +382,38 @@ def with_overrides(s: Scenario, **kw) -> Scenario:
         ctrl = replace(ctrl, mpc_variant=kw["mpc_variant"])
     sat = s.satellite if kw.get("satellite_kind") is None else replace(s.satellite, kind=kw["satellite_kind"])
     return replace(s, clock=clock, controller=ctrl, satellite=sat, **top)
+
+
+def counterpart(src: str, dst: str, thruster: int) -> int:
+    """The thruster of vehicle ``dst`` with the same in-plane force direction and z torque as ``src``'s.
+
+    6DOF thruster i acts in the 3DOF plane when its direction has no z part and its torque only a z
+    part; the 3DOF match has direction d[:2] and torque t_z (thesis Fig. 3-4 vs Table 6.1)."""
+    from sim_plant.vehicle import load_vehicle
+
+    a, b = load_vehicle(src), load_vehicle(dst)
+    six, three = (a, b) if a.dof == 6 else (b, a)
+
+    def planar(i):  # 6DOF thruster index -> (dx, dy, tz) if it acts in the plane, else None
+        d, t = six.directions[i], six.torques[i]
+        return (d[0], d[1], t[2]) if abs(d[2]) < 1e-12 and max(abs(t[0]), abs(t[1])) < 1e-12 else None
+
+    if not 1 <= thruster <= a.n_thrusters:
+        raise ValueError(f"thruster {thruster}: must be 1..{a.n_thrusters} for {src}")
+    if a is b:
+        return thruster
+    if a.dof == 6:
+        key = planar(thruster - 1)
+        cand = [] if key is None else [j for j in range(three.n_thrusters)
+                                       if _close(key, (*three.directions[j], three.torques[j][0]))]
+    else:
+        key = (*three.directions[thruster - 1], three.torques[thruster - 1][0])
+        cand = [j for j in range(six.n_thrusters) if planar(j) is not None and _close(planar(j), key)]
+    if len(cand) != 1:
+        raise ValueError(f"--vehicle {dst}: the scenario's failed {src} thruster {thruster} has no single "
+                         f"{dst} counterpart; give the failures with --failed (ids 1..{b.n_thrusters} or none)")
+    return cand[0] + 1
+
+
+def _close(a, b) -> bool:
+    return all(abs(x - y) < 1e-9 for x, y in zip(a, b, strict=True))
