@@ -183,12 +183,26 @@ class Recorder:
 FIRMWARE_BIN = Path(__file__).resolve().parents[2] / "satellite_fw" / "build" / "tfr_fw"
 """The C firmware (``make -C satellite_fw``); same command line and ready file as the Python twin."""
 
+FIRMWARE_ENV = "TFR_FIRMWARE"
+"""Environment variable naming another build of the firmware to fly with ``--satellite firmware``,
+e.g. the ASan/UBSan build ``satellite_fw/build/asan/tfr_fw`` (``make -C satellite_fw asan``)."""
+
 
 def satellite_program(kind: str) -> list[str]:
-    """argv prefix of the satellite process: the emulated twin or the C firmware (same arguments follow)."""
+    """argv prefix of the satellite process: the emulated twin or the C firmware (same arguments follow).
+
+    The firmware binary is ``$TFR_FIRMWARE`` when set (it must then be executable), else FIRMWARE_BIN.
+    """
     if kind == "emulated":
         return [PY, "-m", "satellite_fw.emulated.process"]
     if kind == "firmware":
+        chosen = os.environ.get(FIRMWARE_ENV)
+        if chosen:
+            if not os.access(chosen, os.X_OK):
+                raise HilError(f"--satellite firmware: {FIRMWARE_ENV}={chosen} is not an executable file; "
+                               "name a firmware build (e.g. satellite_fw/build/asan/tfr_fw from "
+                               "`make -C satellite_fw asan`) or unset it for satellite_fw/build/tfr_fw")
+            return [str(Path(chosen).resolve())]
         if not os.access(FIRMWARE_BIN, os.X_OK):
             raise HilError(f"--satellite firmware: the C firmware is not built ({FIRMWARE_BIN} missing); "
                            "run `make -C satellite_fw` (or scripts/setup.sh), or use --satellite emulated")
