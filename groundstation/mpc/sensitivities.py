@@ -8,9 +8,16 @@ rk4(f)`` to 1e-12, and every derivative here against finite differences.
 
 from __future__ import annotations
 
+import importlib.util
+
 import numpy as np
 
 from sim_plant.dynamics import RigidBodyParams, dcm, skew
+
+if importlib.util.find_spec("groundstation.mpc._rollcore") is None:   # no fallback: the kernel exists once, in C
+    raise ImportError("groundstation.mpc._rollcore is not built: run scripts/setup.sh "
+                      "(pip install -e . compiles groundstation/mpc/_rollcore.c)")
+from groundstation.mpc import _rollcore  # noqa: E402  (compiled by pip install -e . / scripts/setup.sh)
 
 
 def f_jacobians(t: float, x: np.ndarray, u: np.ndarray, p: RigidBodyParams):
@@ -473,7 +480,9 @@ def _plan3(p: RigidBodyParams, sched: tuple, P: int, m: int) -> dict:
 
     def toU(C):
         C = np.asarray(C)
-        return C[:, 0], C[:, 1], (C[:, 2:, None] * Lj[None, None, :]).reshape(C.shape[0], N)
+        # contiguous float64 (the compiled kernel takes plain buffers)
+        return (np.ascontiguousarray(C[:, 0]), np.ascontiguousarray(C[:, 1]),
+                np.ascontiguousarray((C[:, 2:, None] * Lj[None, None, :]).reshape(C.shape[0], N)))
 
     pl = dict(_trans_plan(sched, P), p=p, st=toU(st_th), end_th=toU(end_th), end_w=toU(end_w), P=P, m=m)
     if len(_PLANS3) > 64:
@@ -483,49 +492,32 @@ def _plan3(p: RigidBodyParams, sched: tuple, P: int, m: int) -> dict:
 
 
 def _rollout3(x0, U, p, sched, sens, aux):
-    """3DOF rollout_sens with the constants of ``_plan3`` (matrix products only)."""
+    """3DOF rollout_sens with the constants of ``_plan3``: the products with the plan
+    matrices run in the compiled kernel ``_rollcore.rollout3`` (same formulas, one call)."""
     P, m = U.shape
     N = P * m
     pl = _plan3(p, sched, P, m)
-    u = U.ravel()
     a0, b0, T = pl["st"]
-    th = a0 * x0[4] + b0 * x0[5] + T @ u                 # (4 ns,) stage angles
-    c, sn = np.cos(th), np.sin(th)
-    F = (U @ p.D.T)[pl["j4"]] * pl["sc4"][:, None]        # (4 ns, 2) body force per stage
-    acc = np.empty((th.size, 2))
-    acc[:, 0] = (c * F[:, 0] - sn * F[:, 1] + p.f_ext[0]) / p.mass
-    acc[:, 1] = (sn * F[:, 0] + c * F[:, 1] + p.f_ext[1]) / p.mass
-    X = np.empty((P + 1, 6))
-    X[0] = x0
-    X[1:, 0:2] = x0[0:2] + pl["TN"][:, None] * x0[2:4] + pl["Cr"] @ acc
-    X[1:, 2:4] = x0[2:4] + pl["Cv"] @ acc
     e0, e1, Te = pl["end_th"]
-    X[1:, 4] = e0 * x0[4] + e1 * x0[5] + Te @ u
     w0, w1, Tw = pl["end_w"]
-    X[1:, 5] = w0 * x0[4] + w1 * x0[5] + Tw @ u
+    ns4 = T.shape[0]
+    X = np.empty((P + 1, 6))
+    if sens:
+        S, dth, du = np.empty((P + 1, 6, N)), np.empty((ns4, 2)), np.empty((ns4, 2, m))
+    else:
+        S = dth = du = _EMPTY
+    _rollcore.rollout3(np.ascontiguousarray(x0, dtype=float), np.ascontiguousarray(U, dtype=float).ravel(), T, a0,
+                       b0, pl["Cr"], pl["Cv"], pl["TN"], Te, Tw, e0, e1, w0, w1, pl["j4"], pl["sc4"],
+                       np.ascontiguousarray(p.D, dtype=float), np.ascontiguousarray(p.f_ext, dtype=float),
+                       float(p.mass), P, m, int(sens), X, S, dth, du)
     if not sens:
         return X, None
-    # d acc_s / dU = dth_s t_s^T + du_s (block of step j(s)):
-    #   dth_s = R'(th_s) F_s / m,  du_s = R(th_s) D sigma_s / m
-    dth = np.empty_like(acc)
-    dth[:, 0] = (-sn * F[:, 0] - c * F[:, 1]) / p.mass
-    dth[:, 1] = (c * F[:, 0] - sn * F[:, 1]) / p.mass
-    Dx, Dy = p.D[0], p.D[1]
-    scm = pl["sc4"][:, None] / p.mass
-    du = np.empty((th.size, 2, m))
-    du[:, 0] = (c[:, None] * Dx - sn[:, None] * Dy) * scm
-    du[:, 1] = (sn[:, None] * Dx + c[:, None] * Dy) * scm
-    dacc = dth[:, :, None] * T[:, None, :]                             # (4 ns, 2, N)
-    dacc.reshape(th.size, 2, P, m)[np.arange(th.size), :, pl["j4"], :] += du
-    dacc = dacc.reshape(th.size, 2 * N)
-    S = np.zeros((P + 1, 6, N))
-    S[1:, 0:2] = (pl["Cr"] @ dacc).reshape(P, 2, N)
-    S[1:, 2:4] = (pl["Cv"] @ dacc).reshape(P, 2, N)
-    S[1:, 4] = Te
-    S[1:, 5] = Tw
     if aux is not None:
         aux.update(plan=pl, T=T, dth=dth, du=du)
     return X, S
+
+
+_EMPTY = np.empty(0)
 
 
 def weighted_hessian3(aux: dict, Wr: np.ndarray, Wv: np.ndarray) -> np.ndarray:
@@ -541,17 +533,13 @@ def weighted_hessian3(aux: dict, Wr: np.ndarray, Wv: np.ndarray) -> np.ndarray:
     """
     pl, T, dth, du = aux["plan"], aux["T"], aux["dth"], aux["du"]
     P, m = pl["P"], pl["m"]
-    mu = pl["Cr"].T @ Wr + pl["Cv"].T @ Wv                    # (4 ns, 2)
-    # dth = R' F / m, R' = [[-s, -c], [c, -s]], R'' = -R  ->  R'' F / m = [-dth_2, dth_1]
-    alpha = mu[:, 1] * dth[:, 0] - mu[:, 0] * dth[:, 1]
-    # R' D = [-(R D)_2 ; (R D)_1] with du = R D sigma / m
-    bs = mu[:, 1, None] * du[:, 0] - mu[:, 0, None] * du[:, 1]  # (4 ns, m)
-    H = (T.T * alpha) @ T
-    # sum_s t_s b_s^T with b_s in block j(s): per block k, T_k^T bs_k
-    ns4 = T.shape[0]
-    Tb = T.reshape(P, ns4 // P, P * m)                         # stages grouped by step
-    TB = np.einsum("kln,klm->nkm", Tb, bs.reshape(P, ns4 // P, m)).reshape(P * m, P * m)
-    return H + TB + TB.T
+    # dth = R' F / m, R' = [[-s, -c], [c, -s]], R'' = -R  ->  R'' F / m = [-dth_2, dth_1], so
+    # alpha_s = mu_s . R'' F_s / m = mu_s1 dth_s0 - mu_s0 dth_s1; R' D = [-(R D)_2 ; (R D)_1]
+    # with du = R D sigma / m, so b_s = mu_s1 du_s0 - mu_s0 du_s1 (compiled: _rollcore.hessian3)
+    H = np.empty((P * m, P * m))
+    _rollcore.hessian3(pl["Cr"], pl["Cv"], np.ascontiguousarray(Wr, dtype=float), np.ascontiguousarray(Wv, dtype=float),
+                       T, dth, du, pl["j4"], P, m, H)
+    return H
 
 
 def weighted_hessian6(aux: dict, lam: np.ndarray) -> np.ndarray:
