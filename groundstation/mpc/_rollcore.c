@@ -234,8 +234,86 @@ done:
     return ret;
 }
 
+
+/* att_sweep6(q0 (4), w0 (3), tau (P x 3), J (3), h (n_sub), sc (n_sub), normalize, P, n_sub,
+ *            Z out (P n_sub 4 x 7), ends out (P x 7), norms out (P)): RK4 of the 6DOF attitude
+ * (q, w) with the torque tau_j held over step j and scaled by sc_i in sub-step i,
+ *     qdot = 0.5 Omega(w) q,   wdot = sc tau / J - (c_x w2 w3, c_y w3 w1, c_z w1 w2),
+ *     c_x = (J_z - J_y) / J_x (cyclic);
+ * Z holds the four RK4 stage points of every sub-step, ends the step ends (q renormalised
+ * at each step end when ``normalize``; norms the norms before). The same stage points as
+ * sensitivities._att_sweep6's Phi / M formulation (q's RK4 is linear given the rates). */
+static void att_rhs(const double *z, const double *a, const double *cc, double *k)
+{
+    double q1 = z[0], q2 = z[1], q3 = z[2], q4 = z[3], w1 = z[4], w2 = z[5], w3 = z[6];
+    k[0] = 0.5 * (w3 * q2 - w2 * q3 + w1 * q4);
+    k[1] = 0.5 * (-w3 * q1 + w1 * q3 + w2 * q4);
+    k[2] = 0.5 * (w2 * q1 - w1 * q2 + w3 * q4);
+    k[3] = 0.5 * (-w1 * q1 - w2 * q2 - w3 * q3);
+    k[4] = a[0] - cc[0] * w2 * w3;
+    k[5] = a[1] - cc[1] * w3 * w1;
+    k[6] = a[2] - cc[2] * w1 * w2;
+}
+
+static PyObject *att_sweep6(PyObject *self, PyObject *args)
+{
+    Py_buffer b[9];
+    int normalize, P, n_sub;
+    (void)self;
+    memset(b, 0, sizeof(b));
+    if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*iiiw*w*w*", &b[0], &b[1], &b[2], &b[3], &b[4], &b[5], &normalize, &P,
+                          &n_sub, &b[6], &b[7], &b[8]))
+        return NULL;
+    PyObject *ret = NULL;
+    if (!(need(&b[0], 4, 8, "q0") && need(&b[1], 3, 8, "w0") && need(&b[2], 3 * P, 8, "tau") &&
+          need(&b[3], 3, 8, "J") && need(&b[4], n_sub, 8, "h") && need(&b[5], n_sub, 8, "sc") &&
+          need(&b[6], (Py_ssize_t)P * n_sub * 28, 8, "Z") && need(&b[7], 7 * P, 8, "ends") &&
+          need(&b[8], P, 8, "norms")))
+        goto done;
+    const double *q0 = b[0].buf, *w0 = b[1].buf, *tau = b[2].buf, *J = b[3].buf, *hs = b[4].buf, *scs = b[5].buf;
+    double *Z = b[6].buf, *ends = b[7].buf, *norms = b[8].buf;
+    double cc[3] = {(J[2] - J[1]) / J[0], (J[0] - J[2]) / J[1], (J[1] - J[0]) / J[2]};
+    double x[7] = {q0[0], q0[1], q0[2], q0[3], w0[0], w0[1], w0[2]};
+    static const double cst[3] = {0.5, 0.5, 1.0}; /* stage i+1 = x + cst[i] h k_i */
+    int j, n, i, c;
+    for (j = 0; j < P; j++) {
+        for (n = 0; n < n_sub; n++) {
+            double h = hs[n], a[3], k[4][7];
+            for (c = 0; c < 3; c++)
+                a[c] = tau[3 * j + c] / J[c] * scs[n];
+            double *zs = Z + ((size_t)(j * n_sub + n) * 4) * 7;
+            memcpy(zs, x, sizeof(x));
+            att_rhs(zs, a, cc, k[0]);
+            for (i = 1; i < 4; i++) {
+                double *zi = zs + 7 * i;
+                for (c = 0; c < 7; c++)
+                    zi[c] = x[c] + cst[i - 1] * h * k[i - 1][c];
+                att_rhs(zi, a, cc, k[i]);
+            }
+            for (c = 0; c < 7; c++)
+                x[c] += h / 6.0 * (k[0][c] + 2.0 * k[1][c] + 2.0 * k[2][c] + k[3][c]);
+        }
+        norms[j] = 1.0;
+        if (normalize) {
+            double nq = sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3]);
+            norms[j] = nq;
+            for (c = 0; c < 4; c++)
+                x[c] /= nq;
+        }
+        memcpy(ends + 7 * j, x, sizeof(x));
+    }
+    ret = Py_None;
+    Py_INCREF(ret);
+done:
+    for (int k2 = 0; k2 < 9; k2++)
+        if (b[k2].obj)
+            PyBuffer_Release(&b[k2]);
+    return ret;
+}
+
 static PyMethodDef methods[] = {
     {"rollout3", rollout3, METH_VARARGS, "3DOF rollout with sensitivities (see groundstation/mpc/sensitivities.py)."},
+    {"att_sweep6", att_sweep6, METH_VARARGS, "6DOF attitude RK4 stage points (see sensitivities._att_sweep6)."},
     {"hessian3", hessian3, METH_VARARGS, "3DOF weighted Hessian (see sensitivities.weighted_hessian3)."},
     {NULL, NULL, 0, NULL}};
 

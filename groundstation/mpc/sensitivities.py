@@ -96,7 +96,7 @@ def f_fused(x: np.ndarray, u: np.ndarray, p: RigidBodyParams):
 # at the attitude stage points z_i of the attitude RK4), the full-system RK4
 # reduces exactly to
 #     v+ = v + h/6 (a_1 + 2 a_2 + 2 a_3 + a_4),   r+ = r + h v + h^2/6 (a_1 + a_2 + a_3).
-# So only the attitude RK4 is sequential (scalar Python floats, cheap); the
+# So only the attitude RK4 is sequential (compiled: _rollcore.att_sweep6); the
 # translational states and all sensitivities are then evaluated in batches.
 #
 # Sensitivities: for sub-step n with stage Jacobians A_i = dg/da(z_i) and
@@ -111,88 +111,6 @@ def _cross(a, b):
     a1, a2, a3 = a[..., 0], a[..., 1], a[..., 2]
     b1, b2, b3 = b[..., 0], b[..., 1], b[..., 2]
     return np.stack([a2 * b3 - a3 * b2, a3 * b1 - a1 * b3, a1 * b2 - a2 * b1], -1)
-
-
-def _att_sweep6(q, w, tau, Jx, Jy, Jz, sched, normalize):
-    """RK4 of the attitude (q, w) with torques tau (P, 3); ``sched`` is the
-    per-sub-step (h [s], input scale) list of one MPC step. Returns stage states
-    (P*len(sched)*4, 7), step-end states (P, 7) and quaternion norms (P,).
-
-    Euler's equations do not involve q, so the rates are integrated first (scalar
-    RK4, 3 states). Given the stage rates, qdot = 0.5 Omega(w) q is linear in q:
-    the RK4 stage points are q_{n,i} = M_i q_n with M_1 = I, M_{i+1} = I + c_i h A_i M_i
-    (c = 1/2, 1/2, 1, A_i = 0.5 Omega(w_{n,i})) and q_{n+1} = Phi_n q_n,
-    Phi_n = I + h/6 (A_1 + 2 A_2 M_2 + 2 A_3 M_3 + A_4 M_4) (exactly the RK4 of the
-    full system), computed for all sub-steps at once; only q_{n+1} = Phi_n q_n is chained.
-    """
-    w1, w2, w3 = (float(v) for v in w)
-    cx, cy, cz = (Jz - Jy) / Jx, (Jx - Jz) / Jy, (Jy - Jx) / Jz
-    ws, wends = [], []
-    app = ws.append
-    for t1, t2, t3 in tau.tolist():
-        b1, b2, b3 = t1 / Jx, t2 / Jy, t3 / Jz
-        for h, sc in sched:
-            hh = 0.5 * h
-            a1, a2, a3 = b1 * sc, b2 * sc, b3 * sc
-            app((w1, w2, w3))
-            k15, k16, k17 = a1 - cx * w2 * w3, a2 - cy * w3 * w1, a3 - cz * w1 * w2
-            r1, r2, r3 = w1 + hh * k15, w2 + hh * k16, w3 + hh * k17
-            app((r1, r2, r3))
-            k25, k26, k27 = a1 - cx * r2 * r3, a2 - cy * r3 * r1, a3 - cz * r1 * r2
-            r1, r2, r3 = w1 + hh * k25, w2 + hh * k26, w3 + hh * k27
-            app((r1, r2, r3))
-            k35, k36, k37 = a1 - cx * r2 * r3, a2 - cy * r3 * r1, a3 - cz * r1 * r2
-            r1, r2, r3 = w1 + h * k35, w2 + h * k36, w3 + h * k37
-            app((r1, r2, r3))
-            k45, k46, k47 = a1 - cx * r2 * r3, a2 - cy * r3 * r1, a3 - cz * r1 * r2
-            h6 = h / 6.0
-            w1 += h6 * (k15 + 2 * k25 + 2 * k35 + k45)
-            w2 += h6 * (k16 + 2 * k26 + 2 * k36 + k46)
-            w3 += h6 * (k17 + 2 * k27 + 2 * k37 + k47)
-        wends.append((w1, w2, w3))
-    P, n_sub = tau.shape[0], len(sched)
-    ns = P * n_sub
-    W = np.array(ws).reshape(ns, 4, 3)
-    hw = 0.5 * W
-    A = np.zeros((ns, 4, 4, 4))
-    A[..., 0, 1], A[..., 0, 2], A[..., 0, 3] = hw[..., 2], -hw[..., 1], hw[..., 0]
-    A[..., 1, 0], A[..., 1, 2], A[..., 1, 3] = -hw[..., 2], hw[..., 0], hw[..., 1]
-    A[..., 2, 0], A[..., 2, 1], A[..., 2, 3] = hw[..., 1], -hw[..., 0], hw[..., 2]
-    A[..., 3, 0], A[..., 3, 1], A[..., 3, 2] = -hw[..., 0], -hw[..., 1], -hw[..., 2]
-    h3 = np.tile([a for a, _ in sched], P)[:, None, None]
-    M = np.empty((ns, 4, 4, 4))
-    M[:, 0] = np.eye(4)
-    K1 = A[:, 0]
-    M[:, 1] = np.eye(4) + 0.5 * h3 * K1
-    K2 = A[:, 1] @ M[:, 1]
-    M[:, 2] = np.eye(4) + 0.5 * h3 * K2
-    K3 = A[:, 2] @ M[:, 2]
-    M[:, 3] = np.eye(4) + h3 * K3
-    K4 = A[:, 3] @ M[:, 3]
-    Phi = np.eye(4) + h3 / 6.0 * (K1 + 2 * K2 + 2 * K3 + K4)
-    # partial products within each step: Pk[j, k] = Phi_{j,k-1} ... Phi_{j,0}
-    Phr = Phi.reshape(P, n_sub, 4, 4)
-    Pk = np.empty((P, n_sub + 1, 4, 4))
-    Pk[:, 0] = np.eye(4)
-    for k in range(n_sub):
-        Pk[:, k + 1] = Phr[:, k] @ Pk[:, k]
-    ends = np.empty((P, 7))
-    norms = np.ones(P)
-    qs = np.empty((P, 4))                                  # q at the step starts
-    qn = np.array(q, dtype=float)
-    for j in range(P):
-        qs[j] = qn
-        qn = Pk[j, n_sub] @ qn
-        if normalize:
-            norms[j] = nq = float(np.sqrt(qn @ qn))
-            qn = qn / nq
-        ends[j, 0:4] = qn
-    Q = (Pk[:, :n_sub] @ qs[:, None, :, None]).reshape(ns, 4)   # q at the sub-step starts
-    ends[:, 4:7] = wends
-    Z = np.empty((ns, 4, 7))
-    Z[..., 0:4] = (M @ Q[:, None, :, None])[..., 0]
-    Z[..., 4:7] = W
-    return Z.reshape(4 * ns, 7), ends, norms
 
 
 _TPLANS: dict = {}
@@ -293,7 +211,11 @@ def _forward6(x0, U, p, sched, normalize, pl):
     n_sub = len(sched)
     ns = P * n_sub
     J = p.inertia
-    Z, ends, norms = _att_sweep6(x0[6:10], x0[10:13], U @ p.L.T, J[0], J[1], J[2], sched, normalize)
+    # attitude RK4 (sequential; compiled): stage points Z (4 ns, 7), step ends, norms
+    Z, ends, norms = np.empty((4 * ns, 7)), np.empty((P, 7)), np.empty(P)
+    _rollcore.att_sweep6(np.ascontiguousarray(x0[6:10], dtype=float), np.ascontiguousarray(x0[10:13], dtype=float),
+                         np.ascontiguousarray(U @ p.L.T), np.ascontiguousarray(J, dtype=float), pl["hs"][:n_sub],
+                         pl["sc"][:n_sub], int(normalize), P, n_sub, Z, ends, norms)
     qv, q4 = Z[:, 0:3], Z[:, 3:4]                                        # (4 ns, 3), (4 ns, 1)
     Fs = (U @ p.D.T)[pl["j4"]] * pl["sc4"][:, None]                      # (4 ns, 3) body force
     sq = np.sum(qv * Fs, axis=-1, keepdims=True)
