@@ -83,11 +83,19 @@ def body_to_inertial(att) -> np.ndarray:
     return dcm(a).T if a.size == 4 else rot2(float(a.reshape(-1)[0]))
 
 
+def _cross3(a, b) -> np.ndarray:
+    """a x b of two 3-vectors: np.cross's products and differences, without its per-call
+    axis handling (a large share of a closed-loop run's attitude-error evaluations)."""
+    a1, a2, a3 = a
+    b1, b2, b3 = b
+    return np.array([a2 * b3 - a3 * b2, a3 * b1 - a1 * b3, a1 * b2 - a2 * b1])
+
+
 def qmul(a, b) -> np.ndarray:
     """Scalar-last product with C(a (x) b) = C(a) C(b):
     a (x) b = [a4 bv + b4 av - av x bv ; a4 b4 - av . bv]."""
     av, bv = np.asarray(a[:3]), np.asarray(b[:3])
-    return np.concatenate([a[3] * bv + b[3] * av - np.cross(av, bv), [a[3] * b[3] - av @ bv]])
+    return np.concatenate([a[3] * bv + b[3] * av - _cross3(av, bv), [a[3] * b[3] - av @ bv]])
 
 
 def qconj(q) -> np.ndarray:
@@ -97,7 +105,7 @@ def qconj(q) -> np.ndarray:
 def q_error_vec(q, q_ref) -> np.ndarray:
     """Vector part of q_e = q_ref (x) q^-1 (mpc-benchmark.md sect. 1):
     vec(q_e) = q4 qr_v - qr4 q_v + qr_v x q_v."""
-    return q[3] * q_ref[:3] - q_ref[3] * q[:3] + np.cross(q_ref[:3], q[:3])
+    return q[3] * q_ref[:3] - q_ref[3] * q[:3] + _cross3(q_ref[:3], q[:3])
 
 
 def attitude_error_deg(att, att_ref) -> float:
@@ -141,11 +149,7 @@ def f(t: float, x: np.ndarray, u: np.ndarray, p: RigidBodyParams) -> np.ndarray:
                                -w1*q1 - w2*q2 - w3*q3])
         J = p.inertia
         Jw = J * w
-        h1, h2, h3 = Jw
-        # w x (J w) written out: the same products and differences as np.cross, without
-        # its per-call axis handling (np.cross was a quarter of a 300 s closed-loop run)
-        wxJw = np.array([w2*h3 - w3*h2, w3*h1 - w1*h3, w1*h2 - w2*h1])
-        wdot = (p.L @ u - wxJw) / J
+        wdot = (p.L @ u - _cross3(w, Jw)) / J        # np.cross was a quarter of a closed-loop run
         return np.concatenate([x[3:6], vdot, qdot, wdot])
     th = x[4]
     c, s = np.cos(th), np.sin(th)
