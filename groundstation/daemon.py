@@ -49,6 +49,7 @@ import numpy as np
 from groundstation.mpc.controller import MPCController, MPCControllerOptions, variant_settings
 from groundstation.mpc.model import AttitudeError
 from groundstation.mpc.problem import MPCProblem
+from groundstation.mpc.sqp import SQPStatus
 from protocol.messages import (
     Layout,
     Schedule,
@@ -110,6 +111,21 @@ class SolveOutcome:
     deadline_miss: bool
     status: str
     mask: list[int]
+
+
+WIRE_STATUS = {SQPStatus.CONVERGED: SolverStatus.OPTIMAL, SQPStatus.MAX_ITER: SolverStatus.MAX_ITER,
+               SQPStatus.DEADLINE: SolverStatus.DEADLINE, SQPStatus.INFEASIBLE: SolverStatus.INFEASIBLE,
+               SQPStatus.LINE_SEARCH_FAILED: SolverStatus.NUMERICAL_ERROR}
+"""The SQP's outcome as TFR_SOLVER_STATUS (tfr.xml), one entry per SQPStatus member."""
+
+
+def wire_status(status: SQPStatus, violation: float, feas_tol: float) -> SolverStatus:
+    """TFR_SOLVER_STATUS of a solve: WIRE_STATUS[status]; a "converged" best guess whose terminal
+    residual is above 1e3 feas_tol [units of e] is sent as INFEASIBLE (its controls are a fallback)."""
+    out = WIRE_STATUS[status]
+    if out is SolverStatus.OPTIMAL and violation > feas_tol * 1e3:
+        return SolverStatus.INFEASIBLE
+    return out
 
 
 def _overrides(d: dict) -> dict:
@@ -214,10 +230,7 @@ class GroundStation:
         res = rec.result
         self.last_request_k = req.k
         status = res.status.value
-        sstatus = {"converged": SolverStatus.OPTIMAL, "max_iter": SolverStatus.MAX_ITER,
-                   "deadline": SolverStatus.DEADLINE}.get(status, SolverStatus.NUMERICAL_ERROR)
-        if res.violation > ctrl.problem.feas_tol * 1e3 and sstatus is SolverStatus.OPTIMAL:
-            sstatus = SolverStatus.INFEASIBLE
+        sstatus = wire_status(res.status, res.violation, ctrl.problem.feas_tol)
         miss = status == "deadline" or wall > self.deadline_s
         model_s = self.cfg.compute_time_s
         if self.cfg.realtime_factor is not None:

@@ -78,7 +78,11 @@ class CanCodec:
         if len(msg.data) != m.length:
             self.rejected["bad_length"] += 1
             raise CanDecodeError(f"{m.name}: {len(msg.data)} data bytes, expected {m.length}")
-        return m.name, m.decode(bytes(msg.data), decode_choices=False)
+        try:
+            return m.name, m.decode(bytes(msg.data), decode_choices=False)
+        except Exception as e:  # noqa: BLE001 - cantools raises several types on bad payloads
+            self.rejected["undecodable"] += 1
+            raise CanDecodeError(f"{m.name}: {e}") from None
 
     # -- thruster commands: 12 on-times in THR_CMD_1..3, 4 per frame, each frame tagged with k mod 2^16
 

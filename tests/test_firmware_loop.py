@@ -47,14 +47,12 @@ def _both(sc, tmp_path):
 
 
 def _require_same_ground(fw, em):
-    """The comparison is only meaningful if the ground station answered both satellites alike (it is
-    deterministic in lockstep when it never misses a deadline); otherwise say so instead of failing."""
-    same = (fw["schedule_verdicts"] == em["schedule_verdicts"]
-            and fw["solver"]["deadline_misses"] == em["solver"]["deadline_misses"])
-    if not same:
-        pytest.xfail(f"ground station not deterministic between the runs (verdicts fw {fw['schedule_verdicts']} "
-                     f"vs em {em['schedule_verdicts']}, deadline misses {fw['solver']['deadline_misses']} vs "
-                     f"{em['solver']['deadline_misses']}): groundstation/, not the firmware")
+    """Lockstep is deterministic: the ground answers both satellites alike (same verdicts, same number of
+    solves). Issue 11 item 8: this was an xfail, which skipped the only Python-against-C comparison.
+    deadline_misses is not compared: it counts solves whose *wall* time exceeded c T - margin, a
+    measurement of the machine, not an input of the lockstep physics."""
+    assert fw["schedule_verdicts"] == em["schedule_verdicts"]
+    assert fw["solver"]["solves"] == em["solver"]["solves"]
 
 
 def test_3dof_thesis_experiment_through_firmware_matches_emulated(tmp_path):
@@ -350,3 +348,82 @@ def test_bad_arguments_give_a_clear_error(tmp_path, args, mode, match):
     res = subprocess.run(argv, capture_output=True, text=True, timeout=20)
     assert res.returncode == 2
     assert "tfr_fw: error:" in res.stderr and match in res.stderr, res.stderr
+
+
+def _start_twin(tmp_path: Path, pty: str, peer: int) -> tuple[subprocess.Popen, dict]:
+    import sys
+
+    ready = tmp_path / "twin.ready"
+    argv = [sys.executable, "-m", "satellite_fw.emulated.process", "--vehicle", "3dof", "--can", pty,
+            "--mav-peer", str(peer), "--key", str(tmp_path / "link.key"), "--out", str(tmp_path),
+            "--ready-file", str(ready)]
+    p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
+    orchestrator.STARTED.append(p.pid)
+    t_end = time.monotonic() + 30
+    while not ready.exists():
+        assert p.poll() is None, p.stdout.read().decode()
+        assert time.monotonic() < t_end, "twin not ready"
+        time.sleep(0.01)
+    return p, json.loads(ready.read_text())
+
+
+BAD_CAN_LINES = [b"t7FF8" + b"11" * 8 + b"\r",          # unknown id
+                 b"t0204AABBCCDD\r",                     # SENS_POS with 4 data bytes
+                 b"T000000208" + b"00" * 8 + b"\r",      # extended id
+                 b"r0208\r",                             # remote frame
+                 b"t0308" + b"00" * 8 + b"\r"]           # THR_CMD_1: a firmware frame, not for the satellite
+"""Well-formed LAWICEL lines of CAN frames the satellite must refuse (can_io.c can_rx_push)."""
+
+
+@pytest.mark.parametrize("kind", ["firmware", "emulated"])
+def test_refused_can_frames_are_counted_alike_in_firmware_and_twin(tmp_path, kind):
+    """Issue 11 item 12: the twin hard-coded rx_errors 0 in FW_HEARTBEAT and dropped CAN decode errors
+    uncounted. Both implementations get the same 5 refused frames before every period; FW_HEARTBEAT
+    of period k must say rx_errors = 5 (k + 1) in both."""
+    from protocol.can_bus import CanCodec
+    from protocol.mavlink import write_key_file
+    from sim_plant.vehicle import load_vehicle
+
+    write_key_file(tmp_path / "link.key")
+    plant = FakePlant()
+    codec, v = CanCodec(), load_vehicle("3dof")
+    p = None
+    try:
+        p, _ = (_start_fw if kind == "firmware" else _start_twin)(tmp_path, plant.path, 9)
+        assert plant.opened.wait(10.0)
+        seen = {}
+        for k in range(6):
+            plant.write(b"".join(BAD_CAN_LINES) + _period_lines(codec, v, k))
+            t_end = time.monotonic() + 10.0
+            while k not in seen:
+                assert time.monotonic() < t_end, f"no FW_HEARTBEAT for period {k}"
+                try:
+                    fid, data = plant.frames.get(timeout=0.5)
+                except queue.Empty:
+                    continue
+                if fid == 0x51:
+                    import can
+
+                    _, sig = codec.decode(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+                    seen[int(sig["k"])] = int(sig["rx_errors"])
+        assert seen == {k: len(BAD_CAN_LINES) * (k + 1) for k in range(6)}
+    finally:
+        if p is not None and p.poll() is None:
+            os.killpg(p.pid, signal.SIGTERM)
+            p.wait(5.0)
+        plant.close()
+
+
+def test_twin_refuses_to_start_without_a_key_as_the_firmware_does(tmp_path):
+    """Issue 11 item 12: the twin ran an unsigned link when started without --key; the C firmware
+    refuses. Both exit 2 with one line."""
+    import sys
+
+    fw = subprocess.run([str(FIRMWARE_BIN), "--can", "/dev/null", "--mav-peer", "9"], capture_output=True,
+                        text=True, timeout=20)
+    twin = subprocess.run([sys.executable, "-m", "satellite_fw.emulated.process", "--can", "/dev/null",
+                           "--mav-peer", "9"], capture_output=True, text=True, timeout=60)
+    assert fw.returncode == twin.returncode == 2
+    assert "--key FILE is required" in fw.stderr
+    assert twin.stderr.strip().splitlines() == [
+        "tfr-hil satellite: error: --key FILE is required: the satellite never runs an unsigned link"]

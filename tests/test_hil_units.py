@@ -195,6 +195,22 @@ def test_ground_counts_frames_that_do_not_decode_and_keeps_running():
         z.close()
 
 
+def test_solver_status_goes_to_the_wire_from_the_status_enum():
+    """Issue 11 item 13: the status was mapped by string, so "infeasible" and "line search failed"
+    went out as NUMERICAL_ERROR and TFR_SOLVER_INFEASIBLE was never sent. Every SQPStatus member
+    has its TFR_SOLVER_STATUS (tfr.xml)."""
+    from groundstation.daemon import WIRE_STATUS, wire_status
+    from groundstation.mpc.sqp import SQPStatus
+    from protocol.messages import SolverStatus as W
+
+    assert set(WIRE_STATUS) == set(SQPStatus)
+    expect = {SQPStatus.CONVERGED: W.OPTIMAL, SQPStatus.MAX_ITER: W.MAX_ITER, SQPStatus.DEADLINE: W.DEADLINE,
+              SQPStatus.INFEASIBLE: W.INFEASIBLE, SQPStatus.LINE_SEARCH_FAILED: W.NUMERICAL_ERROR}
+    assert {s: wire_status(s, 0.0, 1e-6) for s in SQPStatus} == expect
+    assert wire_status(SQPStatus.CONVERGED, 2e-3, 1e-6) is W.INFEASIBLE  # residual above 1e3 feas_tol
+    assert wire_status(SQPStatus.MAX_ITER, 2e-3, 1e-6) is W.MAX_ITER
+
+
 def test_scenario_errors_are_clear(tmp_path):
     p = tmp_path / "bad.toml"
     p.write_text('vehicle = "6dof"\nduraton_s = 3\n')

@@ -29,7 +29,7 @@ SAT_SYSID, SAT_COMPID = 1, 1
 
 
 class SatelliteProcess:
-    def __init__(self, vehicle: str, pty: str, peer_port: int, key: bytes | None, cfg: SatelliteConfig,
+    def __init__(self, vehicle: str, pty: str, peer_port: int, key: bytes, cfg: SatelliteConfig,
                  out_dir: Path | None = None, idle_exit_s: float = 60.0):
         from protocol.can_bus import CanCodec, SlcanClient
         from protocol.logs import TlogWriter
@@ -37,13 +37,20 @@ class SatelliteProcess:
         self.v = load_vehicle(vehicle)
         self.loop = SatelliteLoop(self.v, cfg)
         self.codec = CanCodec()
+        self.rx_names = {m.name for m in self.codec.db.messages if "PLANT" in m.senders}  # tfr.dbc transmitters
         self.tlog = TlogWriter(out_dir / "satellite.tlog") if out_dir else None
-        signing = SigningConfig(key, link_id=1) if key is not None else None
-        self.ep = MavlinkEndpoint(SAT_SYSID, SAT_COMPID, signing, peer=("127.0.0.1", peer_port), tlog=self.tlog)
+        self.ep = MavlinkEndpoint(SAT_SYSID, SAT_COMPID, SigningConfig(key, link_id=1), peer=("127.0.0.1", peer_port),
+                                  tlog=self.tlog)
         self.can = SlcanClient(pty)
         self.idle_exit_s = idle_exit_s
         self.events_f = open(out_dir / "satellite_events.jsonl", "w") if out_dir else None  # noqa: SIM115
         self.hb_seq = 0
+
+    @property
+    def rx_errors(self) -> int:
+        """CAN frames refused (extended/remote, unknown id, wrong length, undecodable): FW_HEARTBEAT
+        rx_errors, saturated at 65535 on the wire as in the C firmware (can_io.c)."""
+        return sum(self.codec.rejected.values())
 
     def close(self):
         import can
@@ -72,7 +79,10 @@ class SatelliteProcess:
             last_rx = time.monotonic()
             try:
                 name, sig = self.codec.decode(msg)
-            except ValueError:
+            except ValueError:  # counted by reason in codec.rejected (rx_errors, as the C firmware)
+                continue
+            if name not in self.rx_names:  # not sent by the plant: the C firmware's can_rx_push rejects it too
+                self.codec.rejected["not_for_satellite"] += 1
                 continue
             if name == "THR_STATUS":
                 fault_bits = int(sig["fault_mask"])
@@ -107,7 +117,7 @@ class SatelliteProcess:
         for m in self.codec.encode_thruster_command(k, out.on_times, t):
             self.can.send(m)
         self.can.send(self.codec.encode("FW_HEARTBEAT", {"seq": self.hb_seq % 256, "mode": int(out.mode),
-                                                         "k": k % 2**24, "rx_errors": 0}, t))
+                                                         "k": k % 2**24, "rx_errors": min(self.rx_errors, 65535)}, t))
         self.hb_seq += 1
         if self.events_f:
             for ev in out.events:
@@ -120,7 +130,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--can", required=True, metavar="PTY", help="plant's slcan pty (printed by tfr-hil plant)")
     p.add_argument("--mav-peer", type=int, required=True, metavar="PORT",
                    help="UDP port on 127.0.0.1 to send MAVLink to (link relay side A or the ground)")
-    p.add_argument("--key", type=Path, help="signing key file (32 bytes); omit only for debugging")
+    p.add_argument("--key", type=Path, default=None,
+                   help="signing key file (64 hex, mode 0600), required: the satellite never runs an unsigned link")
     p.add_argument("--update-factor", type=int, default=None, help="c [periods] (default 4 6DOF, 2 3DOF)")
     p.add_argument("--link-timeout", type=float, default=3.0, help="link lost after this much silence [s sim]")
     p.add_argument("--hold-periods", type=int, default=None, help="schedule flown at most this long (2 c)")
@@ -136,7 +147,9 @@ def run_from_args(a) -> int:
     c = a.update_factor or (4 if v.dof == 6 else 2)
     cfg = SatelliteConfig(update_factor=c, link_timeout_s=a.link_timeout, hold_periods=a.hold_periods,
                           safe=SafeKind(a.safe_mode))
-    key = load_key_file(a.key) if a.key else None
+    if a.key is None:  # as the C firmware (main.c)
+        raise ValueError("--key FILE is required: the satellite never runs an unsigned link")
+    key = load_key_file(a.key)
     if a.out:
         a.out.mkdir(parents=True, exist_ok=True)
     proc = SatelliteProcess(a.vehicle, a.can, a.mav_peer, key, cfg, a.out, a.idle_exit)
@@ -146,6 +159,7 @@ def run_from_args(a) -> int:
         proc.run()
     finally:
         stats = {"stats": proc.loop.stats, "schedules": proc.loop.buffer.counts,
+                 "can": {"rx_errors": proc.rx_errors, "rejected": dict(proc.codec.rejected)},
                  "rejected_total": proc.loop.buffer.rejected_total,
                  "wire_rejected": {str(r): n for r, n in proc.ep.counters.rejected.items()},
                  "accepted_frames": proc.ep.counters.accepted}
