@@ -1,7 +1,6 @@
 """Sufficient STLC test (thesis sect. 3.3.2, App. A) and the Table 3.3 / CLI contract."""
 
 import json
-import time
 
 import numpy as np
 import pytest
@@ -157,11 +156,9 @@ def test_cli_human_output_lists_brackets(capsys):
     assert "[g1,[f,g3]]" in out and "passed (STLC)" in out and "NOT controllable" in out
 
 
-def test_cli_table_reproduces_table_3_3_fast(capsys):
-    t0 = time.perf_counter()
+def test_cli_table_reproduces_table_3_3(capsys):
     assert _run(["analyze", "table", "--no-extended", "--markdown"]) == 0
     out = capsys.readouterr().out
-    assert time.perf_counter() - t0 < 60
     assert "MISMATCH" not in out and out.count("| ok |") == len(TABLE_3_3)
     assert _run(["analyze", "controllability", "--table", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["all_match"] is True

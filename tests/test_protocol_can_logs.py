@@ -103,17 +103,18 @@ def test_slcan_pty_both_ways_and_burst_without_deadlock(codec, tmp_path):
         got = [srv.recv(timeout=2.0) for _ in range(3)]
         assert [codec.decode(m)[0] for m in got] == ["THR_CMD_1", "THR_CMD_2", "THR_CMD_3"]
         assert all(m.timestamp == 3.0 for m in got)  # sim time, not wall time
-        # burst of 3000 frames while the client reads through its Notifier: nothing blocks
-        t0 = time.monotonic()
+        # burst of 3000 frames while the client reads through its Notifier: nothing blocks; every
+        # frame is either delivered in order or counted as dropped (buffer full)
         for k in range(3000):
             srv.send(codec.encode("PLANT_SYNC", {"time_us": k * 1000, "k": k}))
-        n = 0
-        while n + srv.counters["tx_dropped_full"] < 3000 and time.monotonic() - t0 < 20:
-            if cl.recv(timeout=0.5) is None:
-                break
-            n += 1
-        assert n + srv.counters["tx_dropped_full"] == 3000 and n > 0
-        assert time.monotonic() - t0 < 20
+        tx = srv.counters["tx"]
+        assert tx + srv.counters["tx_dropped_full"] == 3000
+        ks = []
+        while len(ks) < tx:
+            m = cl.recv(timeout=10.0)  # bounded wait on the next frame: a stall fails here
+            assert m is not None, f"client stalled after {len(ks)} of {tx} frames"
+            ks.append(codec.decode(m)[1]["k"])
+        assert ks == sorted(ks) and len(set(ks)) == tx
     log.stop()
     frames = list(can.LogReader(str(log_path)))
     assert len(frames) == 3 + srv.counters["tx"]
@@ -127,13 +128,14 @@ def test_slcan_server_rejects_garbage_and_never_blocks_without_a_reader(codec):
         fd = os.open(srv.path, os.O_RDWR | os.O_NOCTTY)
         try:
             os.write(fd, b"O\rt10\rt7FF9" + b"00" * 9 + b"\rQ\rt0101AA\r")
-            time.sleep(0.2)
-            assert srv.counters["rx_malformed"] == 2 and srv.counters["rx_unknown_cmd"] == 1
-            assert srv.counters["rx"] == 1
-            t0 = time.monotonic()
-            for _ in range(500):  # nobody reads the slave: frames beyond the buffer are dropped, not blocked on
-                srv.send(codec.encode("PLANT_SYNC", {"time_us": 0, "k": 0}))
-            assert time.monotonic() - t0 < 2.0
+            c = srv.counters
+            t_end = time.monotonic() + 10.0  # wait (bounded) until the 4 lines after O are read
+            while c["rx_malformed"] + c["rx_unknown_cmd"] + c["rx"] < 4 and time.monotonic() < t_end:
+                time.sleep(0.01)
+            assert c["rx_malformed"] == 2 and c["rx_unknown_cmd"] == 1 and c["rx"] == 1
+            sent = [srv.send(codec.encode("PLANT_SYNC", {"time_us": 0, "k": 0})) for _ in range(500)]
+            # nobody reads the slave: what exceeds the 1024-byte buffer is dropped and counted, never blocked on
+            assert sent.count(False) == c["tx_dropped_full"] > 0 and sent.count(True) == c["tx"]
         finally:
             os.close(fd)
 
@@ -148,9 +150,11 @@ def test_tlog_decoded_by_pymavlink_reader_and_mavlogdump(tmp_path):
             sat.send(StateEstimate(k * 1_000_000, k, Vehicle.SIXDOF, np.r_[np.zeros(6), 0, 0, 0, 1, np.zeros(3)],
                                    propellant=0.9).to_message(), float(k))
             gnd.send(dialect().MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3), float(k))
-        time.sleep(0.05)
-        gnd.poll(4.5)
-        sat.poll(4.5)
+        got_g, got_s, t_end = [], [], time.monotonic() + 10.0
+        while (len(got_g) < 5 or len(got_s) < 5) and time.monotonic() < t_end:  # bounded wait on delivery
+            got_g += gnd.poll(4.5)
+            got_s += sat.poll(4.5)
+        assert len(got_g) == len(got_s) == 5
     # both endpoints log what they send and what they accept: 10 sent + 10 received
     old = mavutil.mavlink
     try:

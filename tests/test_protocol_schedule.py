@@ -231,9 +231,10 @@ def test_signed_udp_schedule_exchange_and_rejections(key_file, tmp_path):
         with MavlinkEndpoint(255, 190, SigningConfig(bytes(32)), peer=sat.address) as rogue:
             rogue.send(msgs[0], 101.0)
         gnd.sock.sendto(got[0].frame, sat.address)
-        time.sleep(0.05)
-        assert sat.poll() == []
-        c = sat.counters
+        c, late, t_end = sat.counters, [], time.monotonic() + 10.0
+        while c.total_rejected() < 3 and time.monotonic() < t_end:  # bounded wait until all 3 were read
+            late += sat.poll()
+        assert late == []
         assert c.rejected == {Reject.UNSIGNED: 1, Reject.BAD_SIGNATURE: 1, Reject.REPLAY: 1}
         assert c.rejected_by_msg[(Reject.UNSIGNED, "TFR_SCHEDULE")] == 1
         assert c.accepted == 2

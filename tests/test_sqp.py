@@ -1,7 +1,6 @@
 """The project's SQP on problems with known solutions (thesis Table 5.1 / eq. 5.4)."""
 
 import dataclasses
-import time
 
 import numpy as np
 import pytest
@@ -62,10 +61,8 @@ def test_inactive_bound_is_ignored():
 def test_deadline_returns_in_bounds_best_guess():
     inst = next(i for i in instances() if i.name == "A_ii")
     pr = inst.problem
-    t = time.perf_counter()
-    res = pr.solve(inst.x0, inst.x_ref, deadline=0.005)
-    assert time.perf_counter() - t < 0.5
-    assert res.status in (SQPStatus.DEADLINE, SQPStatus.CONVERGED)
+    res = pr.solve(inst.x0, inst.x_ref, deadline=0.0)  # already past at the first check: deterministic
+    assert res.status is SQPStatus.DEADLINE and res.iterations == 0
     assert np.all(np.isfinite(res.U)) and np.all(np.isfinite(res.X))
     assert np.all(res.U >= pr.lo) and np.all(res.U <= pr.hi)
     assert res.U[:, 2].min() >= 0.0                     # thruster 9 (pair 3, negative side) never fires

@@ -140,10 +140,10 @@ class MPCProblem:
         Table 6.5 with the benchmark Q (3DOF: c = 2, p = 10, 2 s steps, +-0.04 N)."""
         lo, hi = vehicle.pair_bounds(mask)
         if vehicle.dof == 6:
-            base = dict(update_factor=4, horizon=5, step_periods=4, substeps=4,
+            base = dict(update_factor=vehicle.update_factor, horizon=5, step_periods=4, substeps=4,
                         Q=np.array([10.0] * 3 + [1000.0] * 3 + [10.0] * 3 + [100.0] * 3), R=np.ones(6))
         else:
-            base = dict(update_factor=2, horizon=10, step_periods=2, substeps=2,
+            base = dict(update_factor=vehicle.update_factor, horizon=10, step_periods=2, substeps=2,
                         Q=np.array([100.0, 100, 100, 100, 10, 1000]), R=np.array([1000.0, 1000, 500]))
         base.update(overrides)
         return cls(vehicle=vehicle, params=params_from_vehicle(vehicle), period=vehicle.period,

@@ -132,7 +132,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="UDP port on 127.0.0.1 to send MAVLink to (link relay side A or the ground)")
     p.add_argument("--key", type=Path, default=None,
                    help="signing key file (64 hex, mode 0600), required: the satellite never runs an unsigned link")
-    p.add_argument("--update-factor", type=int, default=None, help="c [periods] (default 4 6DOF, 2 3DOF)")
+    p.add_argument("--update-factor", type=int, default=None,
+                   help="c [periods] (default: the vehicle TOML's mpc_update_factor)")
     p.add_argument("--link-timeout", type=float, default=3.0, help="link lost after this much silence [s sim]")
     p.add_argument("--hold-periods", type=int, default=None, help="schedule flown at most this long (2 c)")
     p.add_argument("--safe-mode", choices=[k.value for k in SafeKind], default="fallback")
@@ -144,7 +145,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run_from_args(a) -> int:
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     v = load_vehicle(a.vehicle)
-    c = a.update_factor or (4 if v.dof == 6 else 2)
+    c = a.update_factor or v.update_factor
     cfg = SatelliteConfig(update_factor=c, link_timeout_s=a.link_timeout, hold_periods=a.hold_periods,
                           safe=SafeKind(a.safe_mode))
     if a.key is None:  # as the C firmware (main.c)

@@ -49,7 +49,9 @@ def scenario_from_args(a):
                             factor=a.factor, prediction=False if a.no_prediction else None,
                             controller=a.controller, attitude_error=a.attitude_error, satellite_kind=a.satellite,
                             mpc_variant=a.mpc_variant)
-    c = 4 if sc.vehicle == "6dof" else 2
+    from sim_plant.vehicle import load_vehicle
+
+    c = load_vehicle(sc.vehicle).update_factor
     if a.delay_periods is not None and a.delay_periods != c:
         raise ValueError(f"--delay-periods {a.delay_periods}: in `run` the delay is real, the MPC's update "
                          f"factor c = {c} for {sc.vehicle}")

@@ -244,7 +244,7 @@ def run_hil(sc: Scenario, out: Path, progress=None, wall_timeout_s: float | None
           file=sys.stderr, flush=True)
     pg = ProcessGroup(out / "logs")
     rec = None
-    c = 4 if v.dof == 6 else 2
+    c = v.update_factor
     try:
         rec = Recorder(z, out / "timeline.jsonl", progress)
         pg.start("plant", _plant_argv(sc, out, x0, zep))
@@ -433,7 +433,7 @@ def summarize(sc: Scenario, out: Path, rec: Recorder, wall: float) -> dict:
         "events": [e for e in rec.events if e.get("type") not in ("alive",)][:50],
         "out": str(out),
     })
-    c = 4 if v.dof == 6 else 2
+    c = v.update_factor
     s["solver"]["deadline_s"] = c * v.period - sc.controller.margin_s
     (out / "summary.json").write_text(json.dumps(s, indent=1))
     try:
