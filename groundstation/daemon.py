@@ -27,7 +27,8 @@ Zenoh out: ``tfr/gs/state``, ``tfr/gs/plan``, ``tfr/gs/solver``, ``tfr/gs/link``
 ``tfr/gs/health``, ``tfr/gs/ack``. Zenoh in: ``tfr/gs/cmd/target`` {"position",
 "attitude"} or {"x_ref"}, ``tfr/gs/cmd/failures`` {"failed": [ids]},
 ``tfr/gs/cmd/mode`` {"mode": "mpc" | "pause"}, ``tfr/gs/cmd/params``
-{"Q", "R", "horizon", "prediction", "compute_time_s", "margin_s"}.
+{"Q", "R", "horizon", "prediction", "compute_time_s", "margin_s"}. Each command is answered by
+``tfr/gs/event`` {"type": "command", "what", "ok", "error", "id"} (``id`` echoed from the command).
 """
 
 from __future__ import annotations
@@ -306,9 +307,9 @@ class DaemonProcess:
                 gs.set_params(d)
             else:
                 raise ValueError(f"unknown command {what!r}")
-            self.put("event", {"type": "command", "what": what, "ok": True})
+            self.put("event", {"type": "command", "what": what, "ok": True, "id": d.get("id")})
         except (ValueError, KeyError, TypeError) as e:
-            self.put("event", {"type": "command", "what": what, "ok": False, "error": str(e)})
+            self.put("event", {"type": "command", "what": what, "ok": False, "error": str(e), "id": d.get("id")})
 
     def _save(self):
         if self.state_file is not None:

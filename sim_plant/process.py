@@ -21,6 +21,11 @@ Clock modes
   wall slot; the other participants are not waited for. Results equal the
   lockstep ones as long as every reply meets its deadline.
 
+Pause / resume (any clock mode): ``tfr/plant/control`` {"action": "pause"} holds the
+clock at the next period boundary (no period runs, sim time stands still for every
+participant; PLANT_HEARTBEAT state PAUSED every second keeps the satellite's idle
+watchdog quiet) until {"action": "resume"}; paced slots restart from there.
+
 Thruster watchdog: a period without a complete THR_CMD (paced/realtime) is
 flown with all valves closed, and ``watchdog`` is set in THR_STATUS and
 PLANT_HEARTBEAT. A THR_CMD for another period (k16 mismatch) is ignored.
@@ -47,6 +52,7 @@ import numpy as np
 from protocol.bus import (
     KEY_ALIVE,
     KEY_CLOCK,
+    KEY_CONTROL,
     KEY_EVENT,
     KEY_INJECT,
     KEY_SYNC,
@@ -165,6 +171,8 @@ class PlantProcess:
         self.z = session
         self._lock = threading.Lock()
         self._inject_q: list[dict] = []
+        self._control_q: list[dict] = []
+        self.paused_s = 0.0
         self._done: dict[str, int] = {w: -1 for w in PARTICIPANTS}
         self._alive: dict[str, bool] = {w: False for w in PARTICIPANTS}
         self._seen: dict[str, bool] = {w: False for w in PARTICIPANTS}
@@ -182,6 +190,49 @@ class PlantProcess:
             return
         with self._lock:
             self._inject_q.append(d)
+
+    def _on_control(self, sample):
+        try:
+            d = json.loads(sample.payload.to_bytes())
+        except ValueError:
+            d = {}
+        if not isinstance(d, dict) or d.get("action") not in ("pause", "resume"):
+            self._event({"type": "control-rejected", "id": d.get("id") if isinstance(d, dict) else None,
+                         "reason": "action must be 'pause' or 'resume'"})
+            return
+        with self._cond:
+            self._control_q.append(d)
+            self._cond.notify_all()
+
+    def _hold(self, k: int, t: float) -> float:
+        """Pause/resume at the boundary before period k; returns the wall time spent paused [s].
+
+        While paused no period runs (sim time stands still for every participant) and a
+        PLANT_HEARTBEAT with state PAUSED goes to the satellite every second, so its
+        idle watchdog does not take the plant for gone."""
+        paused, t_pause = False, 0.0
+        while True:
+            with self._cond:
+                q, self._control_q = self._control_q, []
+                if not q and paused:
+                    self._cond.wait(1.0)
+                    q, self._control_q = self._control_q, []
+            for d in q:
+                resume = d["action"] == "resume"
+                if paused and resume:
+                    self._event({"type": "resumed", "id": d.get("id"), "k": k, "t": t})
+                elif not paused and not resume:
+                    t_pause = time.monotonic()
+                    self._event({"type": "paused", "id": d.get("id"), "k": k, "t": t})
+                else:  # resume while running / pause while paused: nothing changes
+                    self._event({"type": "resumed" if resume else "paused", "id": d.get("id"), "k": k, "t": t,
+                                 "unchanged": True})
+                paused = not resume
+            if not paused:
+                return time.monotonic() - t_pause if t_pause else 0.0
+            hb = {"seq": k % 256, "state": 2, "clock_mode": CLOCK_CODE[self.cfg.clock],
+                  "vehicle": 1 if self.v.dof == 6 else 2, "watchdog": 0, "time_ms": round(t * 1e3) % 2**32}
+            self._send([self.codec.encode("PLANT_HEARTBEAT", hb, t)])
 
     def _on_sync(self, sample):
         who = str(sample.key_expr).rsplit("/", 1)[-1]
@@ -216,6 +267,7 @@ class PlantProcess:
             return
         self._subs = [
             self.z.declare_subscriber(KEY_INJECT, self._on_inject),
+            self.z.declare_subscriber(KEY_CONTROL, self._on_control),
             self.z.declare_subscriber(KEY_SYNC.format(who="*"), self._on_sync),
             self.z.liveliness().declare_subscriber(KEY_ALIVE.format(who="*"), self._on_alive, history=True),
         ]
@@ -252,10 +304,10 @@ class PlantProcess:
                                      tuple(d.get("axis", (0.0, 0.0, 1.0))))
                 self.plant.inject(fl)
             except (ValueError, KeyError, TypeError) as e:
-                self._event({"type": "inject-rejected", "reason": str(e), "request": d})
+                self._event({"type": "inject-rejected", "reason": str(e), "request": d, "id": d.get("id")})
                 continue
             self._event({"type": "inject", "thruster": fl.thruster, "mode": fl.mode.value,
-                         "start_time_s": fl.start_time_s})
+                         "start_time_s": fl.start_time_s, "id": d.get("id")})
 
     def _fault_mask(self, t: float) -> int:
         m = 0
@@ -341,6 +393,10 @@ class PlantProcess:
         try:
             for k in range(n):
                 t = p.t
+                if self.z is not None:
+                    held = self._hold(k, t)
+                    wall0 += held
+                    self.paused_s += held
                 self._apply_injections(t)
                 if self.z is not None:
                     put_json(self.z, KEY_CLOCK, {"k": k, "t": t, "phase": "tick", "mode": cfg.clock.value})
@@ -397,7 +453,7 @@ class PlantProcess:
             "on_time_total": th.on_time_total.tolist(), "fire_count": th.fire_count.tolist(),
             "failures": [{"thruster": f.thruster, "mode": f.mode.value, "start_time_s": f.start_time_s}
                          for f in th.failures],
-            "wait_s": self.waits, "events": self.events,
+            "wait_s": self.waits, "events": self.events, "paused_s": self.paused_s,
         }
         if cfg.out_dir is not None:
             np.savez(cfg.out_dir / "truth.npz", t=np.array(ts), X=np.array(X),

@@ -108,6 +108,7 @@ _COMMAND_MODULES = {
     "analyze": "groundstation.analysis.cli",
     **dict.fromkeys(("run", "plant", "satellite", "groundstation", "relay", "monitor"), "testbed.hil.cli"),
     **dict.fromkeys(("campaign", "report"), "testbed.campaign"),
+    "console": "testbed.console.cli",
 }
 
 

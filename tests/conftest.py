@@ -20,9 +20,9 @@ def _alive(pgid: int) -> bool:
 
 @pytest.fixture(autouse=True)
 def _hil_processes_reaped(request):
-    """For tests/test_hil_* and tests/test_firmware_*: kill (by process group, never by name) and report any
-    child left behind."""
-    if not request.node.path.name.startswith(("test_hil_", "test_firmware_")):
+    """For tests/test_hil_*, tests/test_firmware_* and tests/test_console*: kill (by process group, never
+    by name) and report any child left behind."""
+    if not request.node.path.name.startswith(("test_hil_", "test_firmware_", "test_console")):
         yield
         return
     from testbed.hil import orchestrator

@@ -36,6 +36,8 @@ def add_run_flags(p: argparse.ArgumentParser) -> None:
                    help="accepted for symmetry with `sim`; in `run` the delay is the MPC's real c")
     p.add_argument("--json", action="store_true")
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/<scenario>-<time>)")
+    p.add_argument("--console", action="store_true",
+                   help="also serve the web console on 127.0.0.1 (prints its URL and the operator token's path)")
 
 
 def scenario_from_args(a):
@@ -74,7 +76,8 @@ def cmd_run(a) -> int:
     task = prog.add_task(f"HIL {sc.name} ({sc.clock.mode})", total=total)
     try:
         with prog:
-            s = run_hil(sc, out, progress=lambda d: prog.update(task, completed=float(d["t"])))
+            s = run_hil(sc, out, progress=lambda d: prog.update(task, completed=float(d["t"])),
+                        console=getattr(a, "console", False))
     except HilError as e:
         print(f"tfr-hil run: error: {e}", file=sys.stderr)
         return 3

@@ -224,8 +224,12 @@ def _forge_unsigned_schedule(sat_port: int, vehicle, k_start: int) -> None:
             ep.send(m, 0.0)
 
 
-def run_hil(sc: Scenario, out: Path, progress=None, wall_timeout_s: float | None = None) -> dict:
+def run_hil(sc: Scenario, out: Path, progress=None, wall_timeout_s: float | None = None,
+            console: bool = False) -> dict:
     """Fly scenario ``sc`` with separate processes; return the run summary (also out/summary.json).
+
+    console : also start the web console (testbed/console) on the run's bus, with a fresh
+    operator token in out/console.token (mode 0600); it stops with the run.
 
     Steps: prepare the output folder and link key; open the run's Zenoh router; start the
     plant and the relay; start the ground station and the satellite on the ports they
@@ -247,6 +251,9 @@ def run_hil(sc: Scenario, out: Path, progress=None, wall_timeout_s: float | None
     c = v.update_factor
     try:
         rec = Recorder(z, out / "timeline.jsonl", progress)
+        if console:
+            pg.start("console", [PY, "-m", "testbed.console.cli", "--zenoh-connect", zep, "--out", str(out),
+                                 "--new-token", "--ready-file", str(out / "console.ready")])
         pg.start("plant", _plant_argv(sc, out, x0, zep))
         gport = free_udp_port()
         pg.start("relay", [PY, "-m", "testbed.hil.relay", "--config", json.dumps(sc.link_json()),
@@ -259,6 +266,10 @@ def run_hil(sc: Scenario, out: Path, progress=None, wall_timeout_s: float | None
         pg.start("satellite", [*sat_prog, *_satellite_args(sc, out, plant["pty"], relay["port_a"], key_file, c)])
         _wait_file(out / "ground.ready", pg, "ground")
         sat = _wait_file(out / "sat.ready", pg, "satellite")
+        if console:
+            info = _wait_file(out / "console.ready", pg, "console")
+            print(f"tfr-hil run: console {info['url']} (operator token in {info['token_file']}, mode 0600; "
+                  f"replay afterwards: tfr-hil console --replay {out})", file=sys.stderr, flush=True)
         # The plant itself waits (bounded) for the relay's and ground's liveliness tokens
         # before period 0 (--require), so no start-up race can fly a run without them.
         (out / "start").write_text("go")
@@ -281,7 +292,7 @@ def _prepare_out(out: Path) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     (out / "logs").mkdir(exist_ok=True)
     for stale in ("ground_state.json", "plant.json", "plant.ready", "relay.ready", "ground.ready", "sat.ready",
-                  "start"):
+                  "start", "console.ready"):
         (out / stale).unlink(missing_ok=True)
     key_file = out / "link.key"
     if not key_file.exists():
