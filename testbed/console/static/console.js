@@ -13,11 +13,12 @@ const fmt = (x, d = 3) => (x === null || x === undefined || Number.isNaN(x)) ? "
 // ------------------------------------------------------------------ the feed
 function connect() {
   const ws = new WebSocket(`ws://${location.host}/ws`);
-  ws.onopen = () => setConn("live", "up");
+  ws.onopen = () => setConn(S.replay ? "replay" : "live", "up");
   ws.onmessage = (ev) => {
     const m = JSON.parse(ev.data);
     if (m.type === "hello") {
       S.meta = m.meta; S.replay = m.meta.replay; S.recs = m.history;
+      setConn(S.replay ? "replay" : "live", "up");
       setup();
     } else if (m.type === "recs") {
       for (const r of m.recs) S.recs.push(r);
@@ -164,7 +165,10 @@ function drawRaster(v) {
     });
   }
   g.globalAlpha = 1; g.fillStyle = "#596273"; g.textBaseline = "top";
-  for (let t = 0; t <= K * S.T; t += niceStep(K * S.T)) g.fillText(`${t}`, left + t / S.T * cw, h - bottom + 4);
+  for (let t = 0; t <= K * S.T; t += niceStep(K * S.T)) {
+    const x = left + t / S.T * cw;
+    if (x < w - 14) g.fillText(`${t}`, x, h - bottom + 4);
+  }
 }
 
 function niceStep(span) { for (const s of [5, 10, 20, 50, 100, 200, 500]) if (span / s <= 10) return s; return 1000; }
