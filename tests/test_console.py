@@ -181,12 +181,17 @@ def test_live_actions_on_a_running_paced_loop(tmp_path):
         assert r["status"] == "done", r
         lat["pause"] = r["latency_ms"]
         t_p = console.feed.vm.t_now
-        time.sleep(1.5)  # 6 periods at factor 4 had the clock run
-        assert console.feed.vm.t_now == t_p
+        time.sleep(1.5)  # held for 6 periods of a running clock at factor 4
         r = client.post("/api/action/resume", json={}, headers=ok).json()
         assert r["status"] == "done"
         lat["resume"] = r["latency_ms"]
         _wait(lambda: console.feed.vm.t_now > t_p, 10, "the clock to run again")
+        # between the plant's "paused" and "resumed" events no period ran: no clock or truth sample
+        recs = console.feed.records
+        i_p = next(i for i, x in enumerate(recs) if x["key"] == "tfr/plant/event" and x.get("type") == "paused")
+        i_r = next(i for i, x in enumerate(recs) if x["key"] == "tfr/plant/event" and x.get("type") == "resumed")
+        assert recs[i_p]["k"] == recs[i_r]["k"]
+        assert not [x for x in recs[i_p:i_r] if x["key"] in ("tfr/plant/clock", "tfr/plant/truth")]
     print("\nconsole action latency [ms wall] (paced x4):", json.dumps(lat))
     th.join(120)
     assert not th.is_alive() and result, "the run did not finish"
