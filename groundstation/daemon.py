@@ -26,7 +26,9 @@ daemon resumes with the next request it receives.
 Zenoh out: ``tfr/gs/state``, ``tfr/gs/plan``, ``tfr/gs/solver``, ``tfr/gs/link``,
 ``tfr/gs/health``, ``tfr/gs/ack``. Zenoh in: ``tfr/gs/cmd/target`` {"position",
 "attitude"} or {"x_ref"}, ``tfr/gs/cmd/failures`` {"failed": [ids]},
-``tfr/gs/cmd/mode`` {"mode": "mpc" | "pause"}, ``tfr/gs/cmd/params``
+``tfr/gs/cmd/mode`` {"mode": "mpc" | "pause"}, ``tfr/gs/cmd/safe`` {} (the ground goes silent: no
+schedules, no heartbeats, so the satellite flies out its schedule and enters its safe mode when
+the link times out; {"mode": "mpc"} ends it), ``tfr/gs/cmd/params``
 {"Q", "R", "horizon", "prediction", "compute_time_s", "margin_s"}. Each command is answered by
 ``tfr/gs/event`` {"type": "command", "what", "ok", "error", "id"} (``id`` echoed from the command).
 """
@@ -253,6 +255,7 @@ class DaemonProcess:
         self.gs, self.ep, self.z = gs, endpoint, session
         self.state_file = state_file
         self.trigger = trigger
+        self.silent = False  # "safe" command: no schedules, no heartbeats (the satellite's failsafe takes over)
         self.T = period
         self.q: queue.Queue = queue.Queue()
         self.subs = []
@@ -303,6 +306,9 @@ class DaemonProcess:
                 if d.get("mode") not in ("mpc", "pause"):
                     raise ValueError(f"mode must be 'mpc' or 'pause', got {d.get('mode')!r}")
                 gs.paused = d["mode"] == "pause"
+                self.silent = False
+            elif what == "safe":
+                gs.paused = self.silent = True
             elif what == "params":
                 gs.set_params(d)
             else:
@@ -333,8 +339,8 @@ class DaemonProcess:
                 bad = self.link["bad_frames"]
                 bad[name] = bad.get(name, 0) + 1
                 self.put("event", {"type": "bad-frame", "message": name, "k": k, "error": str(e)})
-        hb = self.ep.mod.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3)
-        self.ep.send(hb, t_phase)
+        if not self.silent:
+            self.ep.send(self.ep.mod.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3), t_phase)
         self.link["sent"] = self.ep.sent
         self.link["rejected_frames"] = {str(r): n for r, n in self.ep.counters.rejected.items()}
         if k % 5 == 0:

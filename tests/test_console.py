@@ -137,7 +137,7 @@ def test_live_actions_on_a_running_paced_loop(tmp_path):
     """Every operator action against the real processes of a paced run (no failure at start):
     each is confirmed by the process that applies it, refused ones say why, all are on the timeline."""
     out = tmp_path / "run"
-    sc = _scenario(duration_s=70.0, failed=(), clock_mode="paced", factor=4.0)
+    sc = _scenario(duration_s=100.0, failed=(), clock_mode="paced", factor=4.0)
     result: dict = {}
     th = threading.Thread(target=lambda: result.update(run_hil(sc, out, console=True)), daemon=True)
     th.start()
@@ -172,10 +172,24 @@ def test_live_actions_on_a_running_paced_loop(tmp_path):
             lat[name] = r["latency_ms"]
         _wait(lambda: [x for x in console.feed.records if x["key"] == "tfr/gs/state"][-1]["goal"]["pos"][2] == 0.25,
               10, "the new target in the ground's telemetry")
-        # this run's ground station has no controller switch / safe-mode command: said so, not faked
-        for name, body in (("controller", {"controller": "piecewise"}), ("safe", {})):
-            r = client.post(f"/api/action/{name}", json=body, headers=ok).json()
-            assert r["status"] == "unsupported" and "not supported by this run" in r["result"], r
+        # safe mode: the ground goes silent, the satellite's failsafe flies its safe mode; "mpc" ends it
+        modes = {v: k for k, v in client.get("/api/meta").json()["sat_modes"].items()}
+
+        def sat_mode():
+            return [x for x in console.feed.records if x["key"] == "tfr/gs/state"][-1]["mode"]
+
+        r = client.post("/api/action/safe", json={}, headers=ok).json()
+        assert r["status"] == "done", r
+        lat["safe"] = r["latency_ms"]
+        _wait(lambda: sat_mode() == int(modes["SAFE_FALLBACK"]), 30, "the satellite in safe mode")
+        r = client.post("/api/action/mpc", json={}, headers=ok).json()
+        assert r["status"] == "done", r
+        _wait(lambda: sat_mode() == int(modes["MPC"]), 30, "the satellite back on ground schedules")
+        # a ground station without the on-board controller switch says so; nothing is faked
+        r = client.post("/api/action/controller", json={"controller": "piecewise"}, headers=ok).json()
+        assert r["status"] in ("unsupported", "done"), r
+        if r["status"] == "unsupported":
+            assert "not supported by this run" in r["result"]
         # pause: the plant holds its clock (no period runs), resume: it goes on
         r = client.post("/api/action/pause", json={}, headers=ok).json()
         assert r["status"] == "done", r
@@ -197,8 +211,8 @@ def test_live_actions_on_a_running_paced_loop(tmp_path):
     assert not th.is_alive() and result, "the run did not finish"
     acts = [r for r in _timeline(out) if r["key"] == "tfr/console/action"]
     assert [a["status"] for a in acts[:4]] == ["forbidden", "forbidden", "bad-request", "bad-request"]
-    assert {a["action"] for a in acts if a["status"] == "done"} == {"inject", "target", "failures", "pause",
-                                                                    "resume"}
+    assert {a["action"] for a in acts if a["status"] == "done"} >= {"inject", "target", "failures", "safe", "mpc",
+                                                                    "pause", "resume"}
     assert all("result" in a for a in acts)
     assert any(e.get("type") == "inject" and e.get("thruster") == 9 for e in result["events"])
     assert result["failed"] == [9]

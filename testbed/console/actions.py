@@ -12,11 +12,15 @@ inject         tfr/plant/inject {"thruster", "mode"}        tfr/plant/event inje
 failures       tfr/gs/cmd/failures {"failed": [ids]}        tfr/gs/event command "failures"
 controller     tfr/gs/cmd/controller {"controller"}         tfr/gs/event command "controller"
 safe           tfr/gs/cmd/safe {}                           tfr/gs/event command "safe"
+mpc            tfr/gs/cmd/mode {"mode": "mpc"}              tfr/gs/event command "mode"
 pause, resume  tfr/plant/control {"action"}                 tfr/plant/event paused | resumed
 =============  ==========================================  =====================================
 
 A ground station that does not know a command answers "unknown command"; the
 console reports that as *unsupported* ("not supported by this run"), never as done.
+"safe" makes the ground station go silent (no schedules, no heartbeats): the satellite
+flies out its schedule and enters its own safe mode when the link times out (its
+failsafe, SPEC sect. 2); "mpc" ends that (the MPC answers requests again).
 """
 
 from __future__ import annotations
@@ -90,12 +94,14 @@ def build(action: str, params: dict, aid: str) -> Outgoing:
         return _gs("controller", {"controller": c}, aid)
     if action == "safe":
         return _gs("safe", {}, aid)
+    if action == "mpc":
+        return _gs("mode", {"mode": "mpc"}, aid)
     if action in ("pause", "resume"):
         return _plant({"action": action}, ("paused", "resumed", "control-rejected"), aid, KEY_CONTROL)
     raise ValueError(f"unknown action {action!r}: one of {list(ACTIONS)}")
 
 
-ACTIONS = ("target", "inject", "failures", "controller", "safe", "pause", "resume")
+ACTIONS = ("target", "inject", "failures", "controller", "safe", "mpc", "pause", "resume")
 
 
 def verdict(reply: dict) -> tuple[str, str]:

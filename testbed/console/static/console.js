@@ -59,7 +59,7 @@ function derive(tc) {
         if (r.type === "paused") v.paused = !r.unchanged || v.paused;
         if (r.type === "resumed") v.paused = false;
         v.events.push(r); break;
-      case "tfr/gs/event": v.events.push(r); break;
+      case "tfr/gs/event": case "tfr/gs/command": v.events.push(r); break;
       default:
         if (/health|fdi/i.test(r.key)) v.health[r.key] = r;
         else if (r.key.endsWith("/event")) v.events.push(r);
@@ -364,6 +364,7 @@ function wire() {
   $("act-pause").onclick = () => action("pause");
   $("act-resume").onclick = () => action("resume");
   $("act-safe").onclick = () => action("safe");
+  $("act-mpc").onclick = () => action("mpc");
   $("scrub").oninput = () => { S.cursor = Number($("scrub").value); S.dirty = true; };
   $("play").onclick = () => {
     if (S.playing) { clearInterval(S.playing); S.playing = null; $("play").textContent = "play"; return; }
