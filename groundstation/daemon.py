@@ -24,8 +24,12 @@ saved to ``--state`` after every solve and reloaded on start, so a restarted
 daemon resumes with the next request it receives.
 
 Zenoh out: ``tfr/gs/state``, ``tfr/gs/plan``, ``tfr/gs/solver``, ``tfr/gs/link``,
-``tfr/gs/health``, ``tfr/gs/ack``. Zenoh in: ``tfr/gs/cmd/target`` {"position",
+``tfr/gs/health``, ``tfr/gs/ack``, ``tfr/gs/command`` (TFR_COMMAND_ACK verdicts).
+Zenoh in: ``tfr/gs/cmd/target`` {"position",
 "attitude"} or {"x_ref"}, ``tfr/gs/cmd/failures`` {"failed": [ids]},
+``tfr/gs/cmd/controller`` {"controller": "mpc" | "pd-mix" | ... | "piecewise"} (an on-board
+controller is commanded over MAVLink: mask, target, selection, groundstation/commander.py; the
+MPC then stops answering requests),
 ``tfr/gs/cmd/mode`` {"mode": "mpc" | "pause"}, ``tfr/gs/cmd/safe`` {} (the ground goes silent: no
 schedules, no heartbeats, so the satellite flies out its schedule and enters its safe mode when
 the link times out; {"mode": "mpc"} ends it), ``tfr/gs/cmd/params``
@@ -49,6 +53,7 @@ from pathlib import Path
 
 import numpy as np
 
+from groundstation.commander import CommandSender, controller_by_name
 from groundstation.mpc.controller import MPCController, MPCControllerOptions, variant_settings
 from groundstation.mpc.model import AttitudeError
 from groundstation.mpc.problem import MPCProblem
@@ -251,8 +256,12 @@ class GroundStation:
 # ====================================================================== process
 class DaemonProcess:
     def __init__(self, gs: GroundStation, endpoint, session, state_file: Path | None, trigger: str,
-                 period: float):
+                 period: float, controller: str = "mpc", x_start: np.ndarray | None = None):
         self.gs, self.ep, self.z = gs, endpoint, session
+        self.cmd = CommandSender(int(gs.wire))
+        self.x_start = gs.x_ref if x_start is None else np.asarray(x_start, float)
+        self.want = None if controller == "mpc" else controller_by_name(controller).name
+        gs.paused = self.want is not None
         self.state_file = state_file
         self.trigger = trigger
         self.silent = False  # "safe" command: no schedules, no heartbeats (the satellite's failsafe takes over)
@@ -311,6 +320,8 @@ class DaemonProcess:
                 gs.paused = self.silent = True
             elif what == "params":
                 gs.set_params(d)
+            elif what == "controller":
+                self.want = controller_by_name(str(d.get("controller"))).name
             else:
                 raise ValueError(f"unknown command {what!r}")
             self.put("event", {"type": "command", "what": what, "ok": True, "id": d.get("id")})
@@ -340,6 +351,7 @@ class DaemonProcess:
                 bad[name] = bad.get(name, 0) + 1
                 self.put("event", {"type": "bad-frame", "message": name, "k": k, "error": str(e)})
         if not self.silent:
+            self._send_commands(k, t_phase)
             self.ep.send(self.ep.mod.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3), t_phase)
         self.link["sent"] = self.ep.sent
         self.link["rejected_frames"] = {str(r): n for r, n in self.ep.counters.rejected.items()}
@@ -371,6 +383,21 @@ class DaemonProcess:
             if n != gs.v.n_thrusters:
                 raise ValueError(f"thruster health for {n} thrusters, the vehicle has {gs.v.n_thrusters}")
             self.put("health", {"k": int(m.k), "failed_mask": int(m.failed_mask), "state": list(m.state[:n])})
+        elif name == "TFR_COMMAND_ACK":
+            self.put("command", {"k": int(t_phase / self.T + 0.5), **self.cmd.on_ack(m)})
+
+    def _send_commands(self, k: int, t: float) -> None:
+        """A wanted controller change goes up now (mask, target, selection); unacked ones again."""
+        gs, msgs = self.gs, []
+        if self.want is not None:
+            name, self.want = self.want.lower().replace("_", "-"), None
+            mask = int(sum(1 << int(i) for i in np.flatnonzero(gs.operator_mask)))
+            msgs = (self.cmd.select(name, gs.x_ref, self.x_start, mask, k, t) if name != "mpc"
+                    else [self.cmd.controller(name, k, t)])
+            gs.paused = name != "mpc"
+        for m in msgs + self.cmd.resend(k):
+            self.ep.send(m, t)
+        self.link["commands"] = dict(self.cmd.verdicts)
 
     def _answer(self, req: ScheduleRequest, t_phase: float) -> None:
         gs = self.gs
@@ -410,6 +437,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--target", type=lambda s: [float(x) for x in s.split(",")], default=None,
                    help="target position [m], comma-separated (default: the representative maneuver's end)")
     p.add_argument("--failed", type=_ids, default=(), help="failures known by the operator, e.g. 9")
+    p.add_argument("--controller", default="mpc",
+                   help="mpc (solved here) or an on-board controller commanded over MAVLink: pd-mix, pd-pinv, "
+                        "pd-active-set, pd-active-set-weighted, piecewise")
+    p.add_argument("--start", type=lambda s: [float(x) for x in s.split(",")], default=None,
+                   help="maneuver start position [m] (the piecewise plan's origin; default the maneuver's)")
     p.add_argument("--no-prediction", action="store_true")
     p.add_argument("--compute-time", type=float, default=1.5, help="modelled solve time [s sim]")
     p.add_argument("--margin", type=float, default=0.5, help="deadline margin [s]")
@@ -436,6 +468,7 @@ def run_from_args(a) -> int:
     from sim_plant.maneuvers import maneuver
 
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
+    controller_by_name(a.controller)  # a bad name: exit 2 before any socket is opened
     v = load_vehicle(a.vehicle)
     x_ref = maneuver(v.dof)[1] if a.target is None else rest_state(v.dof, a.target)
     cfg = DaemonConfig(prediction=not a.no_prediction, compute_time_s=a.compute_time, margin_s=a.margin,
@@ -449,7 +482,8 @@ def run_from_args(a) -> int:
     ep = MavlinkEndpoint(GS_SYSID, GS_COMPID, SigningConfig(load_key_file(a.key), link_id=2), port=a.port,
                          peer=("127.0.0.1", a.mav_peer), tlog=tlog)
     z = open_zenoh(a.zenoh_connect, a.zenoh_listen)
-    proc = DaemonProcess(gs, ep, z, a.state, a.trigger, v.period)
+    x_start = maneuver(v.dof)[0] if a.start is None else rest_state(v.dof, a.start)
+    proc = DaemonProcess(gs, ep, z, a.state, a.trigger, v.period, a.controller, x_start)
     token = None
     try:
         proc.subscribe()

@@ -11,6 +11,8 @@ Message set (MAVLink 2 payload bytes, untrimmed; ids > 255 so MAVLink 2 only)::
     HEARTBEAT 0 (9)  STATUSTEXT 253 (51..54)  TFR_STATE_ESTIMATE 43700 (72)
     TFR_SCHEDULE_REQUEST 43701 (166)  TFR_SCHEDULE 43702 (231, one part = 48 values)
     TFR_SCHEDULE_ACK 43703 (27)  TFR_THRUSTER_HEALTH 43704 (173)
+    commands: TFR_TARGET_STATE 43720 (221)  TFR_CONTROLLER_SELECT 43721 (14)
+    TFR_FAILURE_MASK 43722 (15)  TFR_COMMAND_ACK 43723 (25)
 
 Signing and keys
     Signing is on by default: every endpoint is built with a ``SigningConfig`` (pass ``None`` only in

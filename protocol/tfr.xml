@@ -22,7 +22,11 @@
     rejected by the ground (no MPC solve from an unknown state).
   * Unused array entries beyond the count fields are NaN (floats) or
     UINT16_MAX (uint16 on-times); receivers ignore them.
-  * Message ids 43700..43709 are above 255: MAVLink 2 only. Every frame is
+  * Commands (ground to satellite: TFR_TARGET_STATE, TFR_CONTROLLER_SELECT, TFR_FAILURE_MASK) carry a
+    command_id, strictly increasing per ground station (16 k_send + n, so a restarted ground stays
+    monotonic); the satellite applies every valid command at the next period boundary, in arrival
+    order, and answers each with TFR_COMMAND_ACK. A refused command changes nothing.
+  * Message ids 43700..43709 (telemetry, schedules) and 43720..43729 (commands) are above 255: MAVLink 2 only. Every frame is
     signed (key handling: protocol/__init__.py docstring); unsigned schedules are refused.
 -->
 <mavlink>
@@ -74,6 +78,29 @@
       <entry value="3" name="TFR_SAT_MODE_SAFE_NULL"><description>Link lost and schedule run out: null thrust.</description></entry>
       <entry value="4" name="TFR_SAT_MODE_SAFE_FALLBACK"><description>Link lost and schedule run out: on-board fallback controller.</description></entry>
       <entry value="5" name="TFR_SAT_MODE_LOCAL"><description>On-board controller (PD, piecewise), no ground schedules.</description></entry>
+    </enum>
+    <enum name="TFR_CONTROLLER">
+      <description>Who computes the thruster commands. 0: the ground MPC (schedules); the others fly on board (satellite_fw/gnc, src/onboard.c).</description>
+      <entry value="0" name="TFR_CONTROLLER_MPC"><description>Ground MPC: the satellite executes TFR_SCHEDULE (mode MPC, safe mode on link loss).</description></entry>
+      <entry value="1" name="TFR_CONTROLLER_PD_MIX"><description>On-board PD + precomputed mixing matrix (failure-unaware SPHERES baseline, thesis ch. 6).</description></entry>
+      <entry value="2" name="TFR_CONTROLLER_PD_PINV"><description>On-board PD + redistributed pseudoinverse (thesis 4.2.1).</description></entry>
+      <entry value="3" name="TFR_CONTROLLER_PD_ACTIVE_SET"><description>On-board PD + active-set allocation, W = I (thesis 4.2.2).</description></entry>
+      <entry value="4" name="TFR_CONTROLLER_PD_ACTIVE_SET_WEIGHTED"><description>On-board PD + active-set allocation, 0.95 torque / 0.05 force weights (thesis 6.1.2).</description></entry>
+      <entry value="5" name="TFR_CONTROLLER_PIECEWISE"><description>On-board piecewise trajectory planner (rotate, rotate, translate, rotate, rotate) + PD + active set (thesis 4.3.1).</description></entry>
+    </enum>
+    <enum name="TFR_COMMAND_RESULT">
+      <description>Command ack (0) or refusal reason. A refused command changes nothing.</description>
+      <entry value="0" name="TFR_COMMAND_ACCEPTED"><description>Applied at period k_apply.</description></entry>
+      <entry value="1" name="TFR_COMMAND_DUPLICATE"><description>command_id equals the last applied one (a retransmission); harmless, nothing changes.</description></entry>
+      <entry value="2" name="TFR_COMMAND_STALE"><description>command_id older than the last applied one.</description></entry>
+      <entry value="3" name="TFR_COMMAND_WRONG_VEHICLE"><description>vehicle field does not match the satellite.</description></entry>
+      <entry value="4" name="TFR_COMMAND_UNKNOWN_CONTROLLER"><description>controller not in TFR_CONTROLLER; detail = the value.</description></entry>
+      <entry value="5" name="TFR_COMMAND_NO_TARGET"><description>An on-board controller was selected before any target state.</description></entry>
+      <entry value="6" name="TFR_COMMAND_NOT_PLANNABLE"><description>The piecewise planner cannot plan for this mask / target (too few pure-wrench axes, or goal attitude differs from the start attitude).</description></entry>
+      <entry value="7" name="TFR_COMMAND_BAD_MASK"><description>Mask has bits at or above n_thrusters; detail = first such thruster number.</description></entry>
+      <entry value="8" name="TFR_COMMAND_NAN"><description>A used state entry is NaN or infinite; detail = index + 1 (x_start: 13 + index + 1).</description></entry>
+      <entry value="9" name="TFR_COMMAND_BAD_QUATERNION"><description>A 6DOF attitude quaternion is not unit norm (| |q| - 1 | > 1e-6); detail 1 goal, 2 start.</description></entry>
+      <entry value="10" name="TFR_COMMAND_OUT_OF_RANGE"><description>A state entry is outside the workspace (|r| > 10 m, |v| > 1 m/s, |w| > 1 rad/s, 3DOF |theta| > pi); detail = index + 1 (x_start: 13 + index + 1).</description></entry>
     </enum>
     <enum name="TFR_THRUSTER_STATE">
       <description>Health of one thruster as known by the satellite.</description>
@@ -150,6 +177,39 @@
       <field type="uint16_t" name="valve_open_mask" display="bitmask">Valves open at time_us (from the plant's valve status), bit i-1 = thruster i.</field>
       <field type="uint8_t[12]" name="state" enum="TFR_THRUSTER_STATE">Health per thruster (index i-1 = thruster i).</field>
       <field type="uint8_t" name="n_thrusters">Thrusters of the vehicle: 12 (6DOF) or 6 (3DOF).</field>
+    </message>
+    <message id="43720" name="TFR_TARGET_STATE">
+      <description>Maneuver for the on-board controllers (ground to satellite): the goal state the PD laws hold and the piecewise planner reaches, and the start state the piecewise plan starts from (thesis 4.3.1). Applied at the next period boundary; acked with TFR_COMMAND_ACK. Payload 221 bytes.</description>
+      <field type="uint64_t" name="time_us" units="us">Sim time of the command, us since run start.</field>
+      <field type="uint32_t" name="command_id">Command id, strictly increasing per ground station (1..2^32-1).</field>
+      <field type="double[13]" name="x_goal">Goal state, layout as TFR_STATE_ESTIMATE.x (double: the Python and C controllers see the same reference); 3DOF entries 6..12 ignored.</field>
+      <field type="double[13]" name="x_start">Start state of the maneuver (the piecewise plan's origin), same layout; PD ignores it.</field>
+      <field type="uint8_t" name="vehicle" enum="TFR_VEHICLE">Vehicle the target is meant for.</field>
+    </message>
+    <message id="43721" name="TFR_CONTROLLER_SELECT">
+      <description>Select the controller (ground to satellite); on-board ones need a target first. Applied at the next period boundary (a fresh controller, built for the known failure mask); acked with TFR_COMMAND_ACK. Payload 14 bytes.</description>
+      <field type="uint64_t" name="time_us" units="us">Sim time of the command, us since run start.</field>
+      <field type="uint32_t" name="command_id">Command id, strictly increasing per ground station.</field>
+      <field type="uint8_t" name="controller" enum="TFR_CONTROLLER">Controller to fly.</field>
+      <field type="uint8_t" name="vehicle" enum="TFR_VEHICLE">Vehicle the command is meant for.</field>
+    </message>
+    <message id="43722" name="TFR_FAILURE_MASK">
+      <description>Failures known by the operator (ground to satellite): the satellite's known mask becomes this mask OR the failures it detected itself (which a command cannot clear). Applied at the next period boundary; the on-board controller is rebuilt for it. Acked with TFR_COMMAND_ACK. Payload 15 bytes.</description>
+      <field type="uint64_t" name="time_us" units="us">Sim time of the command, us since run start.</field>
+      <field type="uint32_t" name="command_id">Command id, strictly increasing per ground station.</field>
+      <field type="uint16_t" name="failure_mask" display="bitmask">Known-failed thrusters, bit i-1 = thruster i; bits at or above n_thrusters are refused.</field>
+      <field type="uint8_t" name="vehicle" enum="TFR_VEHICLE">Vehicle the command is meant for.</field>
+    </message>
+    <message id="43723" name="TFR_COMMAND_ACK">
+      <description>Satellite verdict on a command (satellite to ground), one per received command frame. Payload 25 bytes.</description>
+      <field type="uint64_t" name="time_us" units="us">Sim time of the verdict, us since run start.</field>
+      <field type="uint32_t" name="command_id">Command id judged.</field>
+      <field type="uint32_t" name="command">Message id of the judged command (43720..43722).</field>
+      <field type="uint32_t" name="k_apply">Period at which an accepted command took effect (the satellite's period at the verdict otherwise).</field>
+      <field type="uint16_t" name="failure_mask" display="bitmask">Known-failed mask after the verdict.</field>
+      <field type="uint8_t" name="result" enum="TFR_COMMAND_RESULT">0 accepted, otherwise the refusal reason.</field>
+      <field type="uint8_t" name="detail">Reason detail (see TFR_COMMAND_RESULT), 0 otherwise.</field>
+      <field type="uint8_t" name="controller" enum="TFR_CONTROLLER">Controller flying after the verdict.</field>
     </message>
   </messages>
 </mavlink>

@@ -19,7 +19,7 @@ override CFLAGS += -std=c11 -Wall -Wextra -Werror -D_POSIX_C_SOURCE=200809L -Iin
            -isystem $(GEN)/c -I$(GEN)/can -MMD -MP
 LDLIBS  := -lm
 
-CORE    := vehicle ontime sched_buf estimator bls pd alloc piecewise onboard safe_mode link_mon loop lawicel can_io mav_link keyfile
+CORE    := vehicle ontime sched_buf estimator bls pd alloc piecewise onboard commands safe_mode link_mon loop lawicel can_io mav_link keyfile
 HAL     := hal_can_slcan hal_udp
 CORE_O  := $(CORE:%=$(BUILD)/%.o) $(BUILD)/vehicle_gen.o $(BUILD)/tfr_can.o
 HAL_O   := $(HAL:%=$(BUILD)/%.o)
@@ -27,7 +27,7 @@ HAL_O   := $(HAL:%=$(BUILD)/%.o)
 # (tests/test_gnc_conformance.py).
 GNC     := vehicle bls pd alloc piecewise onboard
 GNC_SO  := $(BUILD)/libtfr_gnc.so
-TESTS   := test_ontime test_sched_buf test_estimator test_lawicel test_loop test_mav_link
+TESTS   := test_ontime test_sched_buf test_estimator test_lawicel test_loop test_mav_link test_commands
 TEST_BIN:= $(TESTS:%=$(BUILD)/tests/%)
 
 .PHONY: all test clean fuzz fuzz-run asan

@@ -55,7 +55,7 @@ def random_message(name: str, rng: np.random.Generator):
     ints = {"uint8_t": (0, 2**8), "int8_t": (-(2**7), 2**7), "uint16_t": (0, 2**16), "int16_t": (-(2**15), 2**15),
             "uint32_t": (0, 2**32), "int32_t": (-(2**31), 2**31), "uint64_t": (0, 2**63), "int64_t": (-(2**62), 2**62)}
     vals = []
-    for fname, ftype, alen in zip(cls.fieldnames, cls.fieldtypes, [cls.array_lengths[cls.orders.index(i)]
+    for fname, ftype, alen in zip(cls.fieldnames, cls.fieldtypes, [cls.array_lengths[cls.orders[i]]
                                                                    for i in range(len(cls.fieldnames))], strict=True):
         def one(ftype=ftype):
             if ftype in ("float", "double"):

@@ -10,11 +10,15 @@ One call per control period k, after the plant's sensor sample of k arrived::
 2. inbound ground frames: any valid signed frame proves the link; schedule
    parts go to the buffer (verdict -> TFR_SCHEDULE_ACK, counted); schedule
    frames refused by the wire (unsigned, bad signature, replay) are nacked too;
+   ground commands (target, controller, failure mask) are judged and applied
+   here, at the period boundary, in arrival order (commands.py; TFR_COMMAND_ACK);
 3. estimation (Kalman filter, estimator.py);
-4. at a request period (k == commit_end): commit the on-times of k..k+c-1
-   from the buffer (null thrust where none is scheduled while the link is up,
-   the safe mode while it is down), send TFR_SCHEDULE_REQUEST with them;
-5. the on-times of period k: the committed ones, or the safe mode's.
+4. at a request period (k == commit_end), unless an on-board controller flies:
+   commit the on-times of k..k+c-1 from the buffer (null thrust where none is
+   scheduled while the link is up, the safe mode while it is down), send
+   TFR_SCHEDULE_REQUEST with them;
+5. the on-times of period k: the on-board controller's (mode LOCAL; it needs
+   no link), the committed ones, or the safe mode's.
 
 Outbound MAVLink messages are returned, never sent from here (the process
 module owns sockets), so the C firmware can mirror this file function by function.
@@ -28,7 +32,17 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from protocol.mavlink import Reject, dialect
-from protocol.messages import SatMode, ScheduleAck, ScheduleRequest, ScheduleResult, StateEstimate
+from protocol.messages import (
+    COMMAND_MSG_IDS,
+    CommandResult,
+    SatMode,
+    ScheduleAck,
+    ScheduleRequest,
+    ScheduleResult,
+    StateEstimate,
+    controller_name,
+)
+from satellite_fw.emulated.commands import Commands
 from satellite_fw.emulated.schedule import ScheduleBuffer, bits_mask, mask_bits, wire_vehicle
 from satellite_fw.gnc.estimator import Estimator
 from satellite_fw.gnc.safe_mode import SafeKind, SafeMode
@@ -81,6 +95,7 @@ class SatelliteLoop:
         self.est = Estimator(vehicle)
         self.safe = SafeMode(vehicle, cfg.safe)
         self.failed = np.zeros(vehicle.n_thrusters, bool)
+        self.detected = np.zeros(vehicle.n_thrusters, bool)
         self.commit_end = 0
         self.committed: dict[int, np.ndarray | None] = {}
         self.last_heard_t: float | None = None
@@ -89,8 +104,10 @@ class SatelliteLoop:
         self.on_total = np.zeros(vehicle.n_thrusters)
         self.fires = np.zeros(vehicle.n_thrusters, int)
         self.wire = wire_vehicle(vehicle)
+        self.cmds = Commands(vehicle, int(self.wire))
         self.stats = {"requests": 0, "safe_periods": 0, "mpc_periods": 0, "idle_periods": 0,
-                      "safe_entries": 0, "link_lost_events": 0}
+                      "safe_entries": 0, "link_lost_events": 0, "local_periods": 0, "commands": 0,
+                      "commands_refused": 0, "failed_commanded": 0}
         self._link_ok = False
         self._health_dirty = True
 
@@ -111,35 +128,126 @@ class SatelliteLoop:
             self.on_total.tolist() + [math.nan] * pad, self.fires.tolist() + [0] * pad, mask_bits(self.failed),
             0, state, n)
 
-    # ---------------------------------------------------------------- step
-    def step(self, k: int, t: float, sample: Sample, fault_bits: int, received=(), rejected=()) -> StepOutput:
-        v = self.v
-        msgs, events = [], []
-        # 1. health
-        new_failed = self.failed | bits_mask(fault_bits, v.n_thrusters)
-        if not np.array_equal(new_failed, self.failed):
-            events.append({"type": "health", "failed": [int(i) + 1 for i in np.flatnonzero(new_failed)]})
-            self.failed = new_failed
+    def _command(self, msg, k: int, t: float, msgs: list, events: list) -> None:
+        """Judge and apply one ground command at this period boundary (commands.py); ack it."""
+        was = self.cmds.controller
+        res, detail = self.cmds.handle(msg, self.detected)
+        self.stats["commands"] += 1
+        self.stats["commands_refused"] += res != CommandResult.ACCEPTED
+        msgs.append(self.cmds.ack(msg, res, detail, k, t, self.detected))
+        events.append({"type": "command", "command": msg.get_type(), "id": int(msg.command_id),
+                       "result": res.name, "detail": int(detail)})
+        self._set_failed(self.cmds.known(self.detected))
+        if self.cmds.controller != was:
+            self._controller_changed(k, events)
+
+    def _controller_changed(self, k: int, events: list) -> None:
+        events.append({"type": "controller", "controller": controller_name(self.cmds.controller)})
+        if not self.cmds.onboard:
+            self.commit_end = k  # back to the ground: commit and request at once
+
+    def _set_failed(self, failed: np.ndarray) -> None:
+        if not np.array_equal(failed, self.failed):
+            self.failed = failed
             self._health_dirty = True
         self.buffer.set_failed(self.failed)
-        # 2. inbound
+
+    def _health_step(self, k: int, fault_bits: int, events: list) -> None:
+        """1. The plant's fault bits join the detected mask; the on-board controller is rebuilt for it."""
+        detected = self.detected | bits_mask(fault_bits, self.v.n_thrusters)
+        if not np.array_equal(detected, self.detected):
+            self.detected = detected
+            known = self.cmds.known(detected)
+            events.append({"type": "health", "failed": [int(i) + 1 for i in np.flatnonzero(known)]})
+            if self.cmds.onboard and not self.cmds.rebuild(detected):
+                self._controller_changed(k, events)
+        self._set_failed(self.cmds.known(self.detected))
+
+    def _inbound(self, k: int, t: float, received, rejected, msgs: list, events: list) -> None:
+        """2. Any verified frame proves the link; schedules to the buffer, then the commands, judged in
+        arrival order (the C loop gets them in two arrays: the same order)."""
+        commands = []
         for r in received:
             self.last_heard_t = t
-            if r.msg.get_type() == "TFR_SCHEDULE":
+            name = r.msg.get_type()
+            if name == "TFR_SCHEDULE":
                 out = self.buffer.offer(r.msg, self.commit_end)
                 if out is not None:
                     msgs.append(self._ack(out, k, t))
                     events.append({"type": "schedule", "id": int(out.schedule_id), "k_start": int(out.k_start),
                                    "result": out.result.name, "detail": int(out.detail)})
+            elif name in COMMAND_MSG_IDS:
+                commands.append(r.msg)
         for bad in rejected:
             res = _WIRE_TO_RESULT.get(bad.reason)
             if bad.msg_id == SCHEDULE_MSG_ID and res is not None:
                 self.buffer.count(res)
                 msgs.append(ScheduleAck(round(t * 1e6), 0, 0, k, res, self.buffer.rejected_total).to_message())
                 events.append({"type": "schedule", "id": 0, "result": res.name, "detail": 0})
+        for m in commands:
+            self._command(m, k, t, msgs, events)
         for out in self.buffer.expire(self.commit_end):
             msgs.append(self._ack(out, k, t))
-        # 3. estimate
+
+    def _commit(self, k: int, t: float, x: np.ndarray, link: bool, msgs: list) -> None:
+        """4. At a request period: commit the on-times of k..k+c-1 and send TFR_SCHEDULE_REQUEST."""
+        v = self.v
+        self.committed = {}
+        for j in range(k, k + self.c):
+            f = self.buffer.forces(j)
+            if f is not None:
+                f = np.where(self.failed, 0.0, f)
+                self.committed[j] = v.on_times(f)
+            elif link or self.last_heard_t is None:
+                self.committed[j] = np.zeros(v.n_thrusters)
+            else:
+                self.committed[j] = None  # safe mode, computed on board
+        self.commit_end = k + self.c
+        on_rep = np.array([c if c is not None else np.zeros(v.n_thrusters)
+                           for c in (self.committed[j] for j in range(k, k + self.c))])
+        msgs.append(ScheduleRequest(round(t * 1e6), k, self.wire, x, on_rep, mask_bits(self.failed),
+                                    self.mode).to_message())
+        self.stats["requests"] += 1
+
+    def _onboard_on_times(self, k: int, t: float, x: np.ndarray) -> np.ndarray:
+        """The on-board controller's on-times; its raw forces on a known-failed thruster are counted."""
+        v = self.v
+        if not np.all(np.isfinite(x[: v.nx])):
+            return np.zeros(v.n_thrusters)  # an unusable estimate: valves stay closed
+        forces = np.asarray(self.cmds.ctrl.step(k, t, x), float)
+        self.stats["failed_commanded"] += int(np.any(forces[self.failed] > 0.0))
+        return v.on_times(np.where(self.failed, 0.0, forces))
+
+    def _this_period(self, k: int, t: float, x: np.ndarray, events: list) -> tuple[np.ndarray, SatMode]:
+        """5. This period's on-times and mode: on-board controller, committed ones, or safe mode."""
+        if self.cmds.onboard:
+            if self.safe.active:
+                self.safe.exit()
+                events.append({"type": "safe-exit"})
+            self.stats["local_periods"] += 1
+            return self._onboard_on_times(k, t, x), SatMode.LOCAL
+        on = self.committed.get(k)
+        if on is None:
+            if not self.safe.active:
+                self.safe.enter(x, self.failed)
+                self.stats["safe_entries"] += 1
+                events.append({"type": "safe-mode", "kind": self.safe.kind.value})
+            self.stats["safe_periods"] += 1
+            mode = SatMode.SAFE_FALLBACK if self.safe.kind is SafeKind.FALLBACK else SatMode.SAFE_NULL
+            return self.safe.on_times(k, x, self.failed), mode
+        if self.safe.active:
+            self.safe.exit()
+            events.append({"type": "safe-exit"})
+        covered = self.buffer.forces(k) is not None
+        self.stats["mpc_periods" if covered else "idle_periods"] += 1
+        return on, SatMode.MPC if covered else SatMode.IDLE
+
+    # ---------------------------------------------------------------- step
+    def step(self, k: int, t: float, sample: Sample, fault_bits: int, received=(), rejected=()) -> StepOutput:
+        msgs, events = [], []
+        self._health_step(k, fault_bits, events)
+        self._inbound(k, t, received, rejected, msgs, events)
+        # 3. estimate, link
         x = self.est.step(self.last_on, self.failed, sample.position, sample.attitude, sample.rate)
         link = self.link_ok(t)
         if self._link_ok and not link:
@@ -148,41 +256,9 @@ class SatelliteLoop:
         elif link and not self._link_ok and self.last_heard_t is not None and k > 0:
             events.append({"type": "link-up"})
         self._link_ok = link
-        # 4. commit + request
-        if k >= self.commit_end:
-            self.committed = {}
-            for j in range(k, k + self.c):
-                f = self.buffer.forces(j)
-                if f is not None:
-                    f = np.where(self.failed, 0.0, f)
-                    self.committed[j] = v.on_times(f)
-                elif link or self.last_heard_t is None:
-                    self.committed[j] = np.zeros(v.n_thrusters)
-                else:
-                    self.committed[j] = None  # safe mode, computed on board
-            self.commit_end = k + self.c
-            on_rep = np.array([c if c is not None else np.zeros(v.n_thrusters)
-                               for c in (self.committed[j] for j in range(k, k + self.c))])
-            msgs.append(ScheduleRequest(round(t * 1e6), k, self.wire, x, on_rep, mask_bits(self.failed),
-                                        self.mode).to_message())
-            self.stats["requests"] += 1
-        # 5. this period's on-times and mode
-        on = self.committed.get(k)
-        if on is None:
-            if not self.safe.active:
-                self.safe.enter(x, self.failed)
-                self.stats["safe_entries"] += 1
-                events.append({"type": "safe-mode", "kind": self.safe.kind.value})
-            on = self.safe.on_times(k, x, self.failed)
-            mode = SatMode.SAFE_FALLBACK if self.safe.kind is SafeKind.FALLBACK else SatMode.SAFE_NULL
-            self.stats["safe_periods"] += 1
-        else:
-            if self.safe.active:
-                self.safe.exit()
-                events.append({"type": "safe-exit"})
-            covered = self.buffer.forces(k) is not None
-            mode = SatMode.MPC if covered else SatMode.IDLE
-            self.stats["mpc_periods" if covered else "idle_periods"] += 1
+        if not self.cmds.onboard and k >= self.commit_end:
+            self._commit(k, t, x, link, msgs)
+        on, mode = self._this_period(k, t, x, events)
         on = np.where(self.failed, 0.0, on)
         if mode != self.mode:
             events.append({"type": "mode", "mode": mode.name})

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
+from protocol.messages import Controller, controller_name
 from satellite_fw.gnc.allocation import (
     TUNED_WEIGHTS_6DOF,
     ActiveSetAllocator,
@@ -57,9 +58,8 @@ def piecewise(vehicle, mask, x_ref, opts):
     return PiecewiseController(vehicle, mask, x0, goal if x_ref is None else x_ref)
 
 
-#: Dialect numbers of the on-board controllers (TFR_CONTROLLER in protocol/tfr.xml; 0 = the ground MPC).
-ONBOARD: dict[str, int] = {"mpc": 0, "pd-mix": 1, "pd-pinv": 2, "pd-active-set": 3,
-                           "pd-active-set-weighted": 4, "piecewise": 5}
+#: Dialect numbers of the controllers by CLI name (TFR_CONTROLLER in protocol/tfr.xml; 0 = the ground MPC).
+ONBOARD: dict[str, int] = {controller_name(c): int(c) for c in Controller}
 _FACTORIES = {"pd-mix": pd_mix, "pd-pinv": pd_pinv, "pd-active-set": pd_active_set,
               "pd-active-set-weighted": pd_active_set_weighted}
 

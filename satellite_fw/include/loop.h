@@ -6,13 +6,16 @@
  * loop_step(k, t, sample, fault bits, verified ground frames, refused schedule frames):
  *  1. health: the plant's fault bits join the known-failed mask (a change is reported);
  *  2. inbound: any verified frame proves the link; schedule parts go to the buffer (verdict ->
- *     TFR_SCHEDULE_ACK); schedule frames refused by signing are nacked and counted too;
+ *     TFR_SCHEDULE_ACK); schedule frames refused by signing are nacked and counted too; then the
+ *     ground commands are judged and applied in arrival order (commands.h, TFR_COMMAND_ACK);
  *     partial schedules that can no longer be in time are nacked INCOMPLETE;
  *  3. estimation (estimator.h), link monitor (link_mon.h);
- *  4. at a request period (k >= commit_end): commit the on-times of k..k+c-1 (from the buffer;
+ *  4. at a request period (k >= commit_end), unless an on-board controller flies: commit the
+ *     on-times of k..k+c-1 (from the buffer;
  *     null thrust where none is scheduled while the link is up; safe mode while it is down),
  *     send TFR_SCHEDULE_REQUEST with them;
- *  5. this period's on-times: the committed ones, or the safe mode's (entered here).
+ *  5. this period's on-times: the on-board controller's (mode LOCAL), the committed ones, or the
+ *     safe mode's (entered here).
  * Outputs (on-times, mode, MAVLink message structs, events) are returned in struct loop_out,
  * never sent from here. Fixed capacities; overflow is counted in loop_out.dropped.
  */
@@ -23,6 +26,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "commands.h"
 #include "estimator.h"
 #include "link_mon.h"
 #include "safe_mode.h"
@@ -32,6 +36,7 @@
 #define LOOP_MAX_C 8          /**< c * n_thrusters <= 48 request slots */
 #define LOOP_MAX_RX 64        /**< schedule parts handed in per period */
 #define LOOP_MAX_BAD 64       /**< refused frames handed in per period */
+#define LOOP_MAX_CMDS 16      /**< ground commands handed in per period */
 #define LOOP_MAX_MSGS 48
 #define LOOP_MAX_EVENTS 48
 
@@ -54,9 +59,11 @@ struct loop_in {
     const mavlink_tfr_schedule_t *parts;   /**< verified TFR_SCHEDULE parts, in arrival order */
     int n_bad;
     const struct loop_bad *bad;
+    int n_cmds;
+    const struct loop_cmd *cmds;           /**< verified commands (commands.h), in arrival order */
 };
 
-enum loop_msg_kind { LOOP_MSG_ACK, LOOP_MSG_REQUEST, LOOP_MSG_ESTIMATE, LOOP_MSG_HEALTH };
+enum loop_msg_kind { LOOP_MSG_ACK, LOOP_MSG_REQUEST, LOOP_MSG_ESTIMATE, LOOP_MSG_HEALTH, LOOP_MSG_CMD_ACK };
 
 struct loop_msg {
     enum loop_msg_kind kind;
@@ -65,6 +72,7 @@ struct loop_msg {
         mavlink_tfr_schedule_request_t req;
         mavlink_tfr_state_estimate_t est;
         mavlink_tfr_thruster_health_t health;
+        mavlink_tfr_command_ack_t cmd_ack;
     } u;
 };
 
@@ -75,7 +83,9 @@ enum loop_event_type {
     LOOP_EV_LINK_UP,
     LOOP_EV_SAFE_MODE,   /**< a: safe kind */
     LOOP_EV_SAFE_EXIT,
-    LOOP_EV_MODE         /**< a: new mode */
+    LOOP_EV_MODE,        /**< a: new mode */
+    LOOP_EV_COMMAND,     /**< a: msgid, b: command id, result, detail */
+    LOOP_EV_CONTROLLER   /**< a: controller now flying (TFR_CONTROLLER) */
 };
 
 struct loop_event {
@@ -104,6 +114,9 @@ struct loop_cfg {
 
 struct loop_stats {
     uint32_t requests, safe_periods, mpc_periods, idle_periods, safe_entries, link_lost_events;
+    uint32_t local_periods, commands, commands_refused;
+    uint32_t failed_commanded;   /**< periods in which the on-board controller's RAW force on a known-failed
+                                      thruster was > 0 (before the loop's masking) */
 };
 
 struct loop {
@@ -114,7 +127,9 @@ struct loop {
     struct estimator est;
     struct safe_mode safe;
     struct link_mon link;
-    uint16_t failed;
+    uint16_t failed;             /**< known mask: detected | operator's (commands.h) */
+    uint16_t detected;           /**< failures the plant's fault bits reported */
+    struct cmd_state cmd;
     int64_t commit_end;
     double committed[LOOP_MAX_C][TFR_MAX_THRUSTERS];
     bool committed_safe[LOOP_MAX_C];

@@ -56,6 +56,7 @@ uint64_t mav_link_sim_timestamp(const struct mav_link *l, double t_sim);
 
 /* Encode + sign one message at sim time t [s] into buf (>= MAVLINK_MAX_PACKET_LEN); return its length. */
 size_t mav_link_encode_ack(struct mav_link *l, const mavlink_tfr_schedule_ack_t *m, double t, uint8_t *buf);
+size_t mav_link_encode_command_ack(struct mav_link *l, const mavlink_tfr_command_ack_t *m, double t, uint8_t *buf);
 size_t mav_link_encode_request(struct mav_link *l, const mavlink_tfr_schedule_request_t *m, double t, uint8_t *buf);
 size_t mav_link_encode_estimate(struct mav_link *l, const mavlink_tfr_state_estimate_t *m, double t, uint8_t *buf);
 size_t mav_link_encode_health(struct mav_link *l, const mavlink_tfr_thruster_health_t *m, double t, uint8_t *buf);

@@ -28,6 +28,7 @@ int loop_init(struct loop *l, const struct tfr_vehicle *v, const struct loop_cfg
     estimator_init(&l->est, v);
     safe_mode_init(&l->safe, v, cfg->safe);
     link_mon_init(&l->link, cfg->link_timeout_s);
+    cmd_init(&l->cmd, v);
     l->mode = SAT_BOOT;
     l->health_dirty = true;
     return 0;
@@ -92,27 +93,56 @@ static void health_add(struct loop *l, struct loop_out *out, const struct loop_i
     h->n_thrusters = (uint8_t)v->n_thrusters;
 }
 
-int loop_step(struct loop *l, const struct loop_in *in, struct loop_out *out)
+static void set_failed(struct loop *l, uint16_t failed)
 {
-    const struct tfr_vehicle *v = l->v;
-    const int n = v->n_thrusters;
-    const int64_t k = in->k;
-    const double t = in->t;
-    out->n_msgs = out->n_events = 0;
-    out->dropped = 0;
-
-    /* 1. health */
-    uint16_t all = (uint16_t)((1u << n) - 1u);
-    uint16_t new_failed = (uint16_t)(l->failed | (in->fault_bits & all));
-    if (new_failed != l->failed) {
-        l->failed = new_failed;
+    if (failed != l->failed) {
+        l->failed = failed;
         l->health_dirty = true;
-        event_add(out, LOOP_EV_HEALTH, new_failed, 0, 0, 0, 0);
     }
     sched_buf_set_failed(&l->buf, l->failed);
+}
 
-    /* 2. inbound */
-    if (in->n_heard > 0) link_mon_heard(&l->link, t);
+static void controller_changed(struct loop *l, const struct loop_in *in, struct loop_out *out)
+{
+    event_add(out, LOOP_EV_CONTROLLER, (uint32_t)l->cmd.controller, 0, 0, 0, 0);
+    if (!cmd_onboard(&l->cmd)) l->commit_end = in->k; /* back to the ground: commit and request at once */
+}
+
+/* 1. health: the plant's fault bits join the detected mask; the on-board controller is rebuilt for it. */
+static void step_health(struct loop *l, const struct loop_in *in, struct loop_out *out)
+{
+    uint16_t all = (uint16_t)((1u << l->v->n_thrusters) - 1u);
+    uint16_t detected = (uint16_t)(l->detected | (in->fault_bits & all));
+    if (detected != l->detected) {
+        l->detected = detected;
+        event_add(out, LOOP_EV_HEALTH, cmd_known(&l->cmd, detected), 0, 0, 0, 0);
+        if (cmd_onboard(&l->cmd) && !cmd_rebuild(&l->cmd, detected)) controller_changed(l, in, out);
+    }
+    set_failed(l, cmd_known(&l->cmd, l->detected));
+}
+
+/* 2b. one ground command: judged, applied at this boundary, acked. */
+static void step_command(struct loop *l, const struct loop_in *in, struct loop_out *out, const struct loop_cmd *c)
+{
+    int was = l->cmd.controller, detail = 0;
+    int res = cmd_handle(&l->cmd, c, l->detected, &detail);
+    l->stats.commands++;
+    l->stats.commands_refused += res != TFR_COMMAND_ACCEPTED;
+    set_failed(l, cmd_known(&l->cmd, l->detected));
+    struct loop_msg *m = msg_add(out, LOOP_MSG_CMD_ACK);
+    if (m != NULL)
+        m->u.cmd_ack = (mavlink_tfr_command_ack_t){.time_us = time_us(in->t), .command_id = cmd_id(c),
+                                                   .command = c->msgid, .k_apply = (uint32_t)in->k,
+                                                   .failure_mask = l->failed, .result = (uint8_t)res,
+                                                   .detail = (uint8_t)detail, .controller = (uint8_t)l->cmd.controller};
+    event_add(out, LOOP_EV_COMMAND, c->msgid, cmd_id(c), 0, res, detail);
+    if (l->cmd.controller != was) controller_changed(l, in, out);
+}
+
+/* 2. inbound: the link is proven; schedule parts, refused schedule frames, then commands; expiry. */
+static void step_inbound(struct loop *l, const struct loop_in *in, struct loop_out *out)
+{
+    if (in->n_heard > 0) link_mon_heard(&l->link, in->t);
     for (int i = 0; i < in->n_parts; i++) {
         struct sched_outcome o;
         int rc = sched_buf_offer(&l->buf, &in->parts[i], l->commit_end, &o);
@@ -128,109 +158,159 @@ int loop_step(struct loop *l, const struct loop_in *in, struct loop_out *out)
         ack_add(l, out, in, &o);
         event_add(out, LOOP_EV_SCHEDULE, 0, 0, 0, bad->sched_result, 0);
     }
+    for (int i = 0; i < in->n_cmds; i++) step_command(l, in, out, &in->cmds[i]);
     struct sched_outcome exp[SCHED_MAX_PENDING];
     int n_exp = sched_buf_expire(&l->buf, l->commit_end, exp, SCHED_MAX_PENDING);
     for (int i = 0; i < n_exp; i++) ack_add(l, out, in, &exp[i]);
+}
 
-    /* 3. estimate, link */
-    double x[TFR_STATE_MAX];
+/* 3. estimate and link monitor; returns whether the link is up. */
+static bool step_estimate(struct loop *l, const struct loop_in *in, struct loop_out *out, double *x)
+{
     estimator_step(&l->est, l->have_last_on ? l->last_on : NULL, l->failed, &in->sample, x);
-    enum link_event lev = link_mon_update(&l->link, t, k);
-    bool link = link_mon_ok(&l->link, t);
+    enum link_event lev = link_mon_update(&l->link, in->t, in->k);
     if (lev == LINK_EVENT_LOST) {
         l->stats.link_lost_events++;
         event_add(out, LOOP_EV_LINK_LOST, 0, 0, 0, 0, 0);
     } else if (lev == LINK_EVENT_UP) {
         event_add(out, LOOP_EV_LINK_UP, 0, 0, 0, 0, 0);
     }
+    return link_mon_ok(&l->link, in->t);
+}
 
-    /* 4. commit + request */
-    if (k >= l->commit_end) {
-        for (int j = 0; j < l->c; j++) {
-            double f[TFR_MAX_THRUSTERS];
-            l->committed_safe[j] = false;
-            if (sched_buf_forces(&l->buf, k + j, f) == 0) {
-                ontime_from_forces(v, f, l->failed, l->committed[j]);
-            } else if (link || !l->link.heard) {
-                memset(l->committed[j], 0, sizeof l->committed[j]);
-            } else {
-                memset(l->committed[j], 0, sizeof l->committed[j]);
-                l->committed_safe[j] = true; /* safe mode, computed on board */
-            }
+/* 4. commit the on-times of k..k+c-1 and request the next schedule. */
+static void step_commit(struct loop *l, const struct loop_in *in, struct loop_out *out, const double *x, bool link)
+{
+    const struct tfr_vehicle *v = l->v;
+    const int n = v->n_thrusters;
+    const int64_t k = in->k;
+    for (int j = 0; j < l->c; j++) {
+        double f[TFR_MAX_THRUSTERS];
+        l->committed_safe[j] = false;
+        if (sched_buf_forces(&l->buf, k + j, f) == 0) {
+            ontime_from_forces(v, f, l->failed, l->committed[j]);
+        } else {
+            memset(l->committed[j], 0, sizeof l->committed[j]);
+            l->committed_safe[j] = !(link || !l->link.heard); /* safe mode, computed on board */
         }
-        l->commit_end = k + l->c;
-        struct loop_msg *m = msg_add(out, LOOP_MSG_REQUEST);
-        if (m != NULL) {
-            mavlink_tfr_schedule_request_t *r = &m->u.req;
-            r->time_us = time_us(t);
-            r->k = (uint32_t)k;
-            pad_state(v, x, r->x);
-            for (int s = 0; s < 48; s++) r->on_time[s] = UINT16_MAX;
-            for (int j = 0; j < l->c; j++)
-                for (int i = 0; i < n; i++) r->on_time[j * n + i] = (uint16_t)nearbyint(l->committed[j][i] / 1e-4);
-            r->failure_mask = l->failed;
-            r->vehicle = (uint8_t)v->wire_vehicle;
-            r->update_factor = (uint8_t)l->c;
-            r->n_thrusters = (uint8_t)n;
-            r->mode = l->mode;
-        }
-        l->stats.requests++;
     }
+    l->commit_end = k + l->c;
+    struct loop_msg *m = msg_add(out, LOOP_MSG_REQUEST);
+    if (m != NULL) {
+        mavlink_tfr_schedule_request_t *r = &m->u.req;
+        r->time_us = time_us(in->t);
+        r->k = (uint32_t)k;
+        pad_state(v, x, r->x);
+        for (int s = 0; s < 48; s++) r->on_time[s] = UINT16_MAX;
+        for (int j = 0; j < l->c; j++)
+            for (int i = 0; i < n; i++) r->on_time[j * n + i] = (uint16_t)nearbyint(l->committed[j][i] / 1e-4);
+        r->failure_mask = l->failed;
+        r->vehicle = (uint8_t)v->wire_vehicle;
+        r->update_factor = (uint8_t)l->c;
+        r->n_thrusters = (uint8_t)n;
+        r->mode = l->mode;
+    }
+    l->stats.requests++;
+}
 
-    /* 5. this period's on-times and mode */
+/* 5a. the on-board controller's on-times; its raw forces on a known-failed thruster are counted. */
+static void onboard_on_times(struct loop *l, const struct loop_in *in, const double *x, double *on)
+{
+    const struct tfr_vehicle *v = l->v;
+    double f[TFR_MAX_THRUSTERS] = {0};
+    for (int i = 0; i < v->n_thrusters; i++) on[i] = 0.0;
+    for (int i = 0; i < v->state_len; i++)
+        if (!isfinite(x[i])) return; /* an unusable estimate: valves stay closed */
+    onboard_step(&l->cmd.ob, in->k, in->t, x, f);
+    bool raw_failed = false;
+    for (int i = 0; i < v->n_thrusters; i++) raw_failed |= (l->failed >> i & 1u) && f[i] > 0.0;
+    l->stats.failed_commanded += raw_failed;
+    ontime_from_forces(v, f, l->failed, on);
+}
+
+static void safe_exit(struct loop *l, struct loop_out *out)
+{
+    if (!l->safe.active) return;
+    safe_mode_exit(&l->safe);
+    event_add(out, LOOP_EV_SAFE_EXIT, 0, 0, 0, 0, 0);
+}
+
+/* 5. this period's on-times and mode: on-board controller, committed ones, or safe mode. */
+static uint8_t step_this_period(struct loop *l, const struct loop_in *in, struct loop_out *out, const double *x)
+{
+    const int64_t k = in->k;
+    if (cmd_onboard(&l->cmd)) {
+        safe_exit(l, out);
+        l->stats.local_periods++;
+        onboard_on_times(l, in, x, out->on_times);
+        return SAT_LOCAL;
+    }
     int64_t slot = k - (l->commit_end - l->c);
-    bool safe = slot < 0 || slot >= l->c || l->committed_safe[slot];
-    uint8_t mode;
-    if (safe) {
+    if (slot < 0 || slot >= l->c || l->committed_safe[slot]) {
         if (!l->safe.active) {
             safe_mode_enter(&l->safe, x, l->failed);
             l->stats.safe_entries++;
             event_add(out, LOOP_EV_SAFE_MODE, (uint32_t)l->safe.kind, 0, 0, 0, 0);
         }
         safe_mode_on_times(&l->safe, k, x, l->failed, out->on_times);
-        mode = l->safe.kind == SAFE_FALLBACK ? SAT_SAFE_FALLBACK : SAT_SAFE_NULL;
         l->stats.safe_periods++;
-    } else {
-        if (l->safe.active) {
-            safe_mode_exit(&l->safe);
-            event_add(out, LOOP_EV_SAFE_EXIT, 0, 0, 0, 0, 0);
-        }
-        memcpy(out->on_times, l->committed[slot], sizeof out->on_times);
-        double f[TFR_MAX_THRUSTERS];
-        bool covered = sched_buf_forces(&l->buf, k, f) == 0;
-        mode = covered ? SAT_MPC : SAT_IDLE;
-        if (covered)
-            l->stats.mpc_periods++;
-        else
-            l->stats.idle_periods++;
+        return l->safe.kind == SAFE_FALLBACK ? SAT_SAFE_FALLBACK : SAT_SAFE_NULL;
     }
-    for (int i = 0; i < n; i++)
+    safe_exit(l, out);
+    memcpy(out->on_times, l->committed[slot], sizeof out->on_times);
+    double f[TFR_MAX_THRUSTERS];
+    bool covered = sched_buf_forces(&l->buf, k, f) == 0;
+    if (covered)
+        l->stats.mpc_periods++;
+    else
+        l->stats.idle_periods++;
+    return covered ? SAT_MPC : SAT_IDLE;
+}
+
+/* 6. masking, bookkeeping, telemetry (estimate every period, health on change and every N). */
+static void step_telemetry(struct loop *l, const struct loop_in *in, struct loop_out *out, const double *x,
+                           uint8_t mode)
+{
+    const struct tfr_vehicle *v = l->v;
+    for (int i = 0; i < v->n_thrusters; i++)
         if (l->failed >> i & 1u) out->on_times[i] = 0.0;
-    for (int i = n; i < TFR_MAX_THRUSTERS; i++) out->on_times[i] = 0.0;
+    for (int i = v->n_thrusters; i < TFR_MAX_THRUSTERS; i++) out->on_times[i] = 0.0;
     if (mode != l->mode) event_add(out, LOOP_EV_MODE, mode, 0, 0, 0, 0);
-    l->mode = mode;
-    out->mode = mode;
+    l->mode = out->mode = mode;
     memcpy(l->last_on, out->on_times, sizeof l->last_on);
     l->have_last_on = true;
-    for (int i = 0; i < n; i++) {
+    for (int i = 0; i < v->n_thrusters; i++) {
         l->on_total[i] += out->on_times[i];
         l->fires[i] += out->on_times[i] > 0.0;
     }
     struct loop_msg *m = msg_add(out, LOOP_MSG_ESTIMATE);
     if (m != NULL) {
         mavlink_tfr_state_estimate_t *e = &m->u.est;
-        e->time_us = time_us(t);
-        e->k = (uint32_t)k;
+        e->time_us = time_us(in->t);
+        e->k = (uint32_t)in->k;
         pad_state(v, x, e->x);
         e->propellant = NAN;
         e->failure_mask = l->failed;
         e->vehicle = (uint8_t)v->wire_vehicle;
         e->mode = mode;
     }
-    if (l->health_dirty || k % l->cfg.health_every == 0) {
+    if (l->health_dirty || in->k % l->cfg.health_every == 0) {
         health_add(l, out, in);
         l->health_dirty = false;
     }
+}
+
+int loop_step(struct loop *l, const struct loop_in *in, struct loop_out *out)
+{
+    out->n_msgs = out->n_events = 0;
+    out->dropped = 0;
+    step_health(l, in, out);
+    step_inbound(l, in, out);
+    double x[TFR_STATE_MAX];
+    bool link = step_estimate(l, in, out, x);
+    if (!cmd_onboard(&l->cmd) && in->k >= l->commit_end) step_commit(l, in, out, x, link);
+    uint8_t mode = step_this_period(l, in, out, x);
+    step_telemetry(l, in, out, x, mode);
     return 0;
 }
 
@@ -271,6 +351,13 @@ int loop_event_format_json(const struct loop *l, const struct loop_event *ev, in
         break;
     case LOOP_EV_SAFE_EXIT: m = snprintf(p, left, "\"type\": \"safe-exit\"}"); break;
     case LOOP_EV_MODE: m = snprintf(p, left, "\"type\": \"mode\", \"mode\": \"%s\"}", loop_mode_name((int)ev->a)); break;
+    case LOOP_EV_COMMAND:
+        m = snprintf(p, left, "\"type\": \"command\", \"command\": \"%s\", \"id\": %u, \"result\": \"%s\", "
+                              "\"detail\": %d}", cmd_msg_name(ev->a), ev->b, cmd_result_name(ev->result), ev->detail);
+        break;
+    case LOOP_EV_CONTROLLER:
+        m = snprintf(p, left, "\"type\": \"controller\", \"controller\": \"%s\"}", onboard_name((int)ev->a));
+        break;
     }
     if (m < 0 || (size_t)m >= left) return -TFR_ENOSPC;
     return n + m;

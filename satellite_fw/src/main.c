@@ -58,12 +58,14 @@ struct app {
     struct hal_can can;
     struct hal_udp udp;
     struct can_rx crx;
-    int n_heard, n_parts, n_bad;
+    int n_heard, n_parts, n_bad, n_cmds;
     mavlink_tfr_schedule_t parts[LOOP_MAX_RX];
+    struct loop_cmd cmds[LOOP_MAX_CMDS];
     struct loop_bad bad[LOOP_MAX_BAD];
     uint32_t rx_overflow, periods, hb_seq, n_cycles;
     uint32_t cycles_us[MAX_CYCLES];
     double cycle_sum_us, cycle_max_us;
+    uint32_t compute_ns[MAX_CYCLES]; /**< loop_step alone (the GN&C compute of one period) [ns] */
     double t_now;
     double last_can_rx;
     FILE *events, *tlog;
@@ -201,6 +203,20 @@ static void on_mav_rx(void *ctx, const mavlink_message_t *msg, const uint8_t *fr
     struct app *a = ctx;
     a->n_heard++;
     tlog_write(a, frame, len);
+    if (msg->msgid == MAVLINK_MSG_ID_TFR_TARGET_STATE || msg->msgid == MAVLINK_MSG_ID_TFR_CONTROLLER_SELECT ||
+        msg->msgid == MAVLINK_MSG_ID_TFR_FAILURE_MASK) {
+        if (a->n_cmds >= LOOP_MAX_CMDS) {
+            a->rx_overflow++;
+            return;
+        }
+        struct loop_cmd *c = &a->cmds[a->n_cmds++];
+        c->msgid = msg->msgid;
+        if (msg->msgid == MAVLINK_MSG_ID_TFR_TARGET_STATE) mavlink_msg_tfr_target_state_decode(msg, &c->u.target);
+        else if (msg->msgid == MAVLINK_MSG_ID_TFR_CONTROLLER_SELECT)
+            mavlink_msg_tfr_controller_select_decode(msg, &c->u.select);
+        else mavlink_msg_tfr_failure_mask_decode(msg, &c->u.mask);
+        return;
+    }
     if (msg->msgid != MAVLINK_MSG_ID_TFR_SCHEDULE) return;
     if (a->n_parts >= LOOP_MAX_RX) {
         a->rx_overflow++;
@@ -243,6 +259,7 @@ static void send_mav(struct app *a, const struct loop_msg *m, double t)
     case LOOP_MSG_REQUEST: n = mav_link_encode_request(&a->ml, &m->u.req, t, buf); break;
     case LOOP_MSG_ESTIMATE: n = mav_link_encode_estimate(&a->ml, &m->u.est, t, buf); break;
     case LOOP_MSG_HEALTH: n = mav_link_encode_health(&a->ml, &m->u.health, t, buf); break;
+    case LOOP_MSG_CMD_ACK: n = mav_link_encode_command_ack(&a->ml, &m->u.cmd_ack, t, buf); break;
     }
     hal_udp_send(&a->udp, buf, n);
     tlog_write(a, buf, n);
@@ -254,10 +271,13 @@ static void run_period(struct app *a, const struct can_period *p)
     a->t_now = p->t;
     drain_udp(a);
     struct loop_in in = {.k = p->k, .t = p->t, .fault_bits = a->crx.fault_bits, .n_heard = a->n_heard,
-                         .n_parts = a->n_parts, .parts = a->parts, .n_bad = a->n_bad, .bad = a->bad};
+                         .n_parts = a->n_parts, .parts = a->parts, .n_bad = a->n_bad, .bad = a->bad,
+                         .n_cmds = a->n_cmds, .cmds = a->cmds};
     can_period_sample(a->v, p, &in.sample);
+    double c0 = mono_s();
     loop_step(&a->loop, &in, &a->out);
-    a->n_heard = a->n_parts = a->n_bad = 0;
+    if (a->n_cycles < MAX_CYCLES) a->compute_ns[a->n_cycles] = (uint32_t)((mono_s() - c0) * 1e9);
+    a->n_heard = a->n_parts = a->n_bad = a->n_cmds = 0;
     for (int i = 0; i < a->out.n_msgs; i++) send_mav(a, &a->out.msgs[i], p->t);
     mavlink_heartbeat_t hb = {.custom_mode = a->out.mode, .type = 0, .autopilot = 8, .base_mode = 0,
                               .system_status = 4, .mavlink_version = 3};
@@ -311,8 +331,10 @@ static void write_summary(struct app *a)
     }
     const struct loop_stats *s = &a->loop.stats;
     fprintf(f, "{\n \"stats\": {\"requests\": %u, \"safe_periods\": %u, \"mpc_periods\": %u, \"idle_periods\": %u, "
-               "\"safe_entries\": %u, \"link_lost_events\": %u},\n \"schedules\": {",
-            s->requests, s->safe_periods, s->mpc_periods, s->idle_periods, s->safe_entries, s->link_lost_events);
+               "\"safe_entries\": %u, \"link_lost_events\": %u, \"local_periods\": %u, \"commands\": %u, "
+               "\"commands_refused\": %u, \"failed_commanded\": %u},\n \"schedules\": {",
+            s->requests, s->safe_periods, s->mpc_periods, s->idle_periods, s->safe_entries, s->link_lost_events,
+            s->local_periods, s->commands, s->commands_refused, s->failed_commanded);
     const char *sep = "";
     for (int r = 0; r < TFR_SCHED_N_RESULTS; r++)
         if (a->loop.buf.counts[r]) {
@@ -326,7 +348,14 @@ static void write_summary(struct app *a)
             fprintf(f, "%s\"%s\": %u", sep, mav_reject_name((enum mav_reject)r), a->ml.rejected[r]);
             sep = ", ";
         }
-    uint32_t p50 = 0, p95 = 0;
+    uint32_t p50 = 0, p95 = 0, c50 = 0, c95 = 0, cmax = 0;
+    if (a->n_cycles) {
+        uint32_t n = a->n_cycles;
+        qsort(a->compute_ns, n, sizeof a->compute_ns[0], cmp_u32);
+        c50 = a->compute_ns[n / 2];
+        c95 = a->compute_ns[(n * 95) / 100 < n ? (n * 95) / 100 : n - 1];
+        cmax = a->compute_ns[n - 1];
+    }
     if (a->n_cycles) {
         qsort(a->cycles_us, a->n_cycles, sizeof a->cycles_us[0], cmp_u32);
         p50 = a->cycles_us[a->n_cycles / 2];
@@ -334,11 +363,13 @@ static void write_summary(struct app *a)
     }
     fprintf(f, "},\n \"accepted_frames\": %u,\n \"firmware\": {\"implementation\": \"c\", \"vehicle\": \"%s\", "
                "\"periods\": %u, \"safe_kind\": \"%s\",\n  \"cycle_us\": {\"mean\": %.1f, \"p50\": %u, \"p95\": %u, "
-               "\"max\": %.1f},\n  \"can\": {\"rx_frames\": %u, \"rx_errors\": %u, \"malformed_lines\": %u, "
+               "\"max\": %.1f},\n  \"compute_us\": {\"what\": \"loop_step (GN&C of one period), CLOCK_MONOTONIC\", "
+               "\"p50\": %.3f, \"p95\": %.3f, \"max\": %.3f, \"controller\": \"%s\"},\n  \"can\": {\"rx_frames\": %u, \"rx_errors\": %u, \"malformed_lines\": %u, "
                "\"incomplete_periods\": %u, \"tx_frames\": %u, \"tx_dropped\": %u, \"tx_acks\": %u, \"nacks\": %u},\n"
                "  \"udp\": {\"port\": %u, \"sent\": %u, \"send_errors\": %u, \"rx_overflow\": %u}}\n}\n",
             a->ml.accepted, a->v->name, a->periods, safe_mode_kind_name(a->o.safe),
-            a->periods ? a->cycle_sum_us / a->periods : 0.0, p50, p95, a->cycle_max_us, a->crx.frames,
+            a->periods ? a->cycle_sum_us / a->periods : 0.0, p50, p95, a->cycle_max_us, c50 * 1e-3, c95 * 1e-3,
+            cmax * 1e-3, onboard_name(a->loop.cmd.controller), a->crx.frames,
             a->crx.rx_errors, a->can.rx.malformed, a->crx.incomplete, a->can.tx_frames, a->can.tx_dropped,
             a->can.tx_acks, a->can.nacks, a->udp.port, a->udp.sent, a->udp.send_errors, a->rx_overflow);
     fclose(f);

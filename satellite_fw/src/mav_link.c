@@ -145,6 +145,7 @@ static size_t finish(struct mav_link *l, mavlink_message_t *m, uint8_t *buf)
     }
 
 MAV_LINK_ENCODER(mav_link_encode_ack, mavlink_tfr_schedule_ack_t, tfr_schedule_ack)
+MAV_LINK_ENCODER(mav_link_encode_command_ack, mavlink_tfr_command_ack_t, tfr_command_ack)
 MAV_LINK_ENCODER(mav_link_encode_request, mavlink_tfr_schedule_request_t, tfr_schedule_request)
 MAV_LINK_ENCODER(mav_link_encode_estimate, mavlink_tfr_state_estimate_t, tfr_state_estimate)
 MAV_LINK_ENCODER(mav_link_encode_health, mavlink_tfr_thruster_health_t, tfr_thruster_health)

@@ -21,7 +21,11 @@ def add_run_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--clock", choices=["lockstep", "paced", "realtime"], default=None)
     p.add_argument("--factor", type=float, default=None, help="paced: sim seconds per wall second")
     p.add_argument("--vehicle", choices=["6dof", "3dof"], default=None)
-    p.add_argument("--controller", choices=["mpc"], default=None, help="mpc (the ground MPC)")
+    from testbed.hil.scenario import CONTROLLERS
+
+    p.add_argument("--controller", choices=CONTROLLERS, default=None,
+                   help="mpc (the ground MPC) or an on-board one: pd-mix, pd-pinv, pd-active-set, "
+                        "pd-active-set-weighted, piecewise (commanded over MAVLink, flown by the satellite)")
     p.add_argument("--failed", type=_ids, default=None, help="failed-off thruster ids, e.g. 9 or 3,9")
     p.add_argument("--maneuver", choices=["representative", "reverse"], default=None)
     p.add_argument("--duration", type=float, default=None, help="run length [s sim]")

@@ -261,7 +261,7 @@ def run_hil(sc: Scenario, out: Path, progress=None, wall_timeout_s: float | None
                            "--peer-b", str(gport), "--out", str(out), "--ready-file", str(out / "relay.ready")])
         plant = _wait_file(out / "plant.ready", pg, "plant")
         relay = _wait_file(out / "relay.ready", pg, "relay")
-        gs_cmd = _ground_argv(sc, out, v, x_ref, gport, relay["port_b"], key_file, zep)
+        gs_cmd = _ground_argv(sc, out, v, x0, x_ref, gport, relay["port_b"], key_file, zep)
         pg.start("ground", gs_cmd)
         pg.start("satellite", [*sat_prog, *_satellite_args(sc, out, plant["pty"], relay["port_a"], key_file, c)])
         _wait_file(out / "ground.ready", pg, "ground")
@@ -314,7 +314,9 @@ def _plant_argv(sc: Scenario, out: Path, x0, zep: str) -> list[str]:
     return argv
 
 
-def _ground_argv(sc: Scenario, out: Path, v, x_ref, port: int, mav_peer: int, key_file: Path, zep: str) -> list[str]:
+def _ground_argv(sc: Scenario, out: Path, v, x0, x_ref, port: int, mav_peer: int, key_file: Path,
+                 zep: str) -> list[str]:
+    n = 3 if v.dof == 6 else 2
     factor = None if sc.clock.mode == "lockstep" else (1.0 if sc.clock.mode == "realtime" else sc.clock.factor)
     argv = [PY, "-m", "groundstation.daemon", "--vehicle", sc.vehicle,
             "--target=" + ",".join(repr(float(x)) for x in x_ref[: 3 if v.dof == 6 else 2]),
@@ -326,6 +328,9 @@ def _ground_argv(sc: Scenario, out: Path, v, x_ref, port: int, mav_peer: int, ke
             "--ready-file", str(out / "ground.ready")]
     argv += ["--no-prediction"] * (not sc.controller.prediction)
     argv += ["--realtime-factor", str(factor)] if factor else []
+    if sc.controller.name != "mpc":  # flown on board: the ground commands mask, target (and start), controller
+        argv += ["--controller", sc.controller.name, "--start=" + ",".join(repr(float(x)) for x in x0[:n])]
+        argv += ["--failed", ",".join(str(t) for t in sc.failed)] if sc.failed else []
     return argv
 
 
@@ -399,6 +404,8 @@ def _fire(ev, pg, gs_cmd, z, sat_port, v, k_next, key_inject, put_json, rec) -> 
         put_json(z, key_inject, {"thruster": ev.thruster, "mode": ev.mode, "start_time_s": ev.at_s})
     elif ev.type == "forge-schedule":
         _forge_unsigned_schedule(sat_port, v, k_next)
+    elif ev.type == "controller":
+        put_json(z, "tfr/gs/cmd/controller", {"controller": ev.controller})  # groundstation.daemon KEY_CMD
 
 
 def summarize(sc: Scenario, out: Path, rec: Recorder, wall: float) -> dict:
@@ -416,7 +423,7 @@ def summarize(sc: Scenario, out: Path, rec: Recorder, wall: float) -> dict:
     th = SimpleNamespace(propellant_used=plant["propellant_used"], on_time_total=np.array(plant["on_time_total"]),
                          fire_count=np.array(plant["fire_count"]))
     failed = sorted({f["thruster"] for f in plant["failures"]})
-    s = summary(v, tr["t"], tr["X"], x_ref, th, "mpc", failed)
+    s = summary(v, tr["t"], tr["X"], x_ref, th, sc.controller.name, failed)
     ms = np.array([r["ms"] for r in rec.solver]) if rec.solver else np.zeros(0)
     up, down = relay.get("up", {}), relay.get("down", {})
     sched = sat.get("schedules", {})
@@ -438,6 +445,12 @@ def summarize(sc: Scenario, out: Path, rec: Recorder, wall: float) -> dict:
         "schedules_rejected": int(sat.get("rejected_total", 0)),
         "schedule_verdicts": sched,
         "satellite_stats": sat.get("stats", {}),
+        # The failed thrusters' commands: the on-board controller's raw forces before the loop's masking
+        # (periods with one > 0, counted by the satellite) and the on-times on the CAN wire [s].
+        "failed_thruster_commands": {
+            "controller_raw_periods": sat.get("stats", {}).get("failed_commanded"),
+            "wire_on_time_s": float(np.sum(tr["on_times"][:, [t - 1 for t in failed]])) if failed else 0.0},
+        "compute_us": sat.get("firmware", {}).get("compute_us"),
         "watchdog_trips": plant.get("watchdog_trips", 0),
         "wall_time_s": round(wall, 3),
         "real_time_factor": round(float(tr["t"][-1]) / wall, 2) if wall > 0 else None,

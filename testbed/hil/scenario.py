@@ -15,7 +15,8 @@ Example (``scenarios/*.toml``; ``testbed/hil/default.toml`` = the embedded defau
     factor = 10.0               # paced only: sim seconds per wall second
 
     [controller]
-    name = "mpc"                # the ground MPC (the only one the HIL ground runs)
+    name = "mpc"                # the ground MPC; or an on-board controller the ground commands over
+                                # MAVLink: pd-mix, pd-pinv, pd-active-set, pd-active-set-weighted, piecewise
     prediction = true           # delay compensation (thesis 5.3)
     compute_time_s = 1.5        # modelled solve time [s sim]
     margin_s = 0.5              # deadline = c T - margin
@@ -43,7 +44,8 @@ Example (``scenarios/*.toml``; ``testbed/hil/default.toml`` = the embedded defau
 
     [[events]]                  # orchestrator actions during the run
     type = "kill-ground"        # also: "inject" (Zenoh failure injection),
-    at_s = 30.0                 #       "forge-schedule" (unsigned TFR_SCHEDULE)
+    at_s = 30.0                 #       "forge-schedule" (unsigned TFR_SCHEDULE),
+                                #       "controller" (the ground commands controller = "piecewise", ...)
     restart = true
     down_s = 10.0               # restart 10 s [sim] later
 
@@ -59,9 +61,11 @@ from pathlib import Path
 
 SCENARIO_DIR = Path(__file__).resolve().parents[2] / "scenarios"
 CLOCK_MODES = ("lockstep", "paced", "realtime")
-EVENT_TYPES = ("kill-ground", "inject", "forge-schedule")
+EVENT_TYPES = ("kill-ground", "inject", "forge-schedule", "controller")
 FAILURE_MODES = ("stuck-off", "stuck-on", "degraded", "misaligned")
 """sim_plant.thrusters.FailureMode values (the plant's failure models)."""
+CONTROLLERS = ("mpc", "pd-mix", "pd-pinv", "pd-active-set", "pd-active-set-weighted", "piecewise")
+"""HIL controllers: the ground MPC and the on-board ones (TFR_CONTROLLER, protocol/tfr.xml)."""
 
 
 # ---------------------------------------------------------------- value rules
@@ -202,7 +206,7 @@ class ControllerSpec:
     mpc_variant: str = "tuned"                # "tuned" | "thesis" (groundstation.mpc.controller)
 
     def __post_init__(self):
-        _checked(self, {"name": _text, "prediction": _bool, "compute_time_s": _number(0.0, unit="s"),
+        _checked(self, {"name": _one_of(*CONTROLLERS), "prediction": _bool, "compute_time_s": _number(0.0, unit="s"),
                         "margin_s": _number(0.0, unit="s"), "attitude_error": _one_of("half-angle", "sin"),
                         "mpc": _table, "mpc_variant": _one_of("tuned", "thesis")})
 
@@ -234,9 +238,9 @@ class SatelliteSpec:
 
 @dataclass(frozen=True)
 class EventSpec:
-    """type : "kill-ground" | "inject" | "forge-schedule"; at_s : sim time [s].
+    """type : "kill-ground" | "inject" | "forge-schedule" | "controller"; at_s : sim time [s].
     restart : restart the killed ground station, ``down_s`` [s sim] later (0: at once).
-    thruster / mode : for "inject"."""
+    thruster / mode : for "inject". controller : for "controller" (a CONTROLLERS name)."""
 
     type: str
     at_s: float
@@ -244,11 +248,13 @@ class EventSpec:
     down_s: float = 0.0
     thruster: int = 0
     mode: str = "stuck-off"
+    controller: str = ""
 
     def __post_init__(self):
         _checked(self, {"type": _one_of(*EVENT_TYPES), "at_s": _number(0.0, unit="s"), "restart": _bool,
                         "down_s": _number(0.0, unit="s"), "thruster": _integer(0 if self.type != "inject" else 1),
-                        "mode": _one_of(*FAILURE_MODES)})
+                        "mode": _one_of(*FAILURE_MODES),
+                        "controller": _one_of(*CONTROLLERS) if self.type == "controller" else _one_of("")})
 
 
 @dataclass(frozen=True)
@@ -277,9 +283,6 @@ class Scenario:
             _link(self.link)
         except ValueError as e:
             raise ValueError(f"[link] {e}") from None
-        if self.controller.name != "mpc":
-            raise ValueError(f"controller name = {self.controller.name!r}: the HIL ground station runs the "
-                             "MPC, must be mpc (baseline controllers run offline with `tfr-hil sim`)")
         n = 12 if self.vehicle == "6dof" else 6
         for what, items in (("failures", self.failures), ("events", self.events)):
             for i, f in enumerate(items):
