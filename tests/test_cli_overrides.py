@@ -21,8 +21,8 @@ from testbed.hil import scenario as scn
 from testbed.hil.cli import add_run_flags, scenario_from_args
 
 ROOT = Path(__file__).resolve().parents[1]
-NOT_SCENARIO = {"json", "out", "help"}
-"""Flags that choose the output, not the scenario."""
+NOT_SCENARIO = {"json", "out", "help", "console"}
+"""Flags that choose the output (or what watches the run), not the scenario."""
 LANDS_IN = {
     "scenario": lambda s: s.source,
     "satellite": lambda s: s.satellite.kind,

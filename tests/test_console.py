@@ -77,6 +77,12 @@ def test_replay_serves_the_recorded_run(finished_run):
         with client.websocket_connect("/ws") as ws:
             hello = ws.receive_json()
             assert hello["type"] == "hello" and len(hello["history"]) == len(recs)
+        # a page from another origin does not get the feed
+        from starlette.websockets import WebSocketDisconnect
+
+        with pytest.raises(WebSocketDisconnect):
+            with client.websocket_connect("/ws", headers={"origin": "http://evil.example"}) as ws:
+                ws.receive_json()
         # a replay takes no action, with or without a token, and says why
         r = client.post("/api/action/pause", headers={"X-Console-Token": TOKEN})
         assert r.status_code == 409 and "replay" in r.json()["result"]

@@ -24,6 +24,7 @@ import secrets
 import time
 from contextlib import asynccontextmanager
 from pathlib import Path
+from urllib.parse import urlsplit
 
 from starlette.applications import Starlette
 from starlette.requests import Request
@@ -37,6 +38,7 @@ from testbed.console import actions as act
 from testbed.console.feed import Feed
 
 STATIC = Path(__file__).resolve().parent / "static"
+LOOPBACK_NAMES = ("127.0.0.1", "localhost", "::1")
 CONFIRM_TIMEOUT_S = 3.0
 """Wall time an action waits for its confirming reply before it is reported as "timeout" [s]."""
 
@@ -206,6 +208,11 @@ def create_app(console: Console) -> Starlette:
         return JSONResponse(console.actions)
 
     async def ws(websocket: WebSocket):
+        # the feed is read-only but still the run's telemetry: no page from another site reads it
+        origin = websocket.headers.get("origin")
+        if origin and urlsplit(origin).hostname not in LOOPBACK_NAMES:
+            await websocket.close(code=1008)
+            return
         await websocket.accept()
         q: asyncio.Queue = asyncio.Queue()
         feed = console.feed
