@@ -120,6 +120,7 @@ class Model:
         self._E6 = error(x0, x_ref, att)[1] if x0.shape[0] == 13 else None
         self._Ju = np.diag(np.tile(sqrtR, horizon) * umax)      # d (R^1/2 u) / dz, constant
         self._fwd: dict = {}          # last 6DOF forward pass (rollout_sens cache)
+        self._last: tuple = (None, None)   # (z bytes, (r, None, c, None, X)) of the last evaluate
 
     def rollout(self, z: np.ndarray, sens: bool, aux: dict | None = None):
         U = (self.umax * z).reshape(self.P, self.m)
@@ -137,6 +138,9 @@ class Model:
         With ``hess`` (and derivatives) a sixth element: ``(e, second)``, the
         errors e (P, ne) and a function ``second(W)`` returning sum_j W_j . d^2 e_j / dz^2
         (N, N) for weights W (P, ne)."""
+        key = z.tobytes()
+        if not derivatives and self._last[0] == key:
+            return self._last[1]          # the point just evaluated (MPCProblem.solve's final states)
         aux = {} if hess and derivatives and self.has_hessian else None
         X, S = self.rollout(z, derivatives, aux)
         e, E = errors(X[1:], self.x_ref, self.att, self._E6)
@@ -144,6 +148,7 @@ class Model:
         ru = (self.umax * z).reshape(self.P, self.m) * self.sqrtR
         r = np.concatenate([re.ravel(), ru.ravel()])
         c = e[-1, self.rows]
+        self._last = (key, (r, None, c, None, X))
         if not derivatives:
             return r, None, c, None, X
         N = z.size

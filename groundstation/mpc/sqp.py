@@ -316,11 +316,12 @@ class _Solver:
             if step is None:
                 status = SQPStatus.DEADLINE if self.over() else SQPStatus.LINE_SEARCH_FAILED
                 break
-            a, x_new = step
+            a, x_new, ev_new = step
             # STRUCTURED: the secant term is trusted only after a full step (a local
             # regime); after a backtracked step the next iteration is plain Gauss-Newton.
             self.full_prev = a == 1.0
-            ev_new = self.evaluate(x_new, True)        # derivatives only at the accepted point
+            if ev_new is None:
+                ev_new = self.evaluate(x_new, True)    # derivatives only at the accepted point
             if abs(self.merit(ev_new) - phi0) <= 1e-15 * (1.0 + abs(phi0)) and _viol(ev_new)[1] <= o.ctol:
                 self.x, self.ev = x_new, ev_new
                 status = SQPStatus.CONVERGED
@@ -477,9 +478,12 @@ class _Solver:
         dv_in = float(np.sum(np.maximum(ev.c_in, 0.0))) if self.ni else 0.0
         return float(ev.grad @ p) - nu * (v1 - dv_in - float(np.sum(s))) - nu * dv_in
 
-    def line_search(self, p, s, H, rho_aug, phi0, D) -> tuple[float, np.ndarray] | None:
+    def line_search(self, p, s, H, rho_aug, phi0, D) -> tuple[float, np.ndarray, Evaluation | None] | None:
         """Armijo backtracking on the merit with one second-order correction after a
-        rejected full step; (step length, accepted point) or None."""
+        rejected full step; (step length, accepted point, its Evaluation with derivatives
+        if it has them, else None) or None. In the local phase (linearisation consistent,
+        last step full) the full step is nearly always accepted, so its trial point is
+        evaluated with derivatives at once (f and c are the same either way)."""
         o, ev, x, ne = self.o, self.ev, self.x, self.ne
         a = 1.0
         # first step, elastic (slacks active): nu is still nu0-ish, a penalty rather than a
@@ -490,16 +494,18 @@ class _Solver:
         # _lin_ratio halves such a step as well (B_ii_guess: 6 iterations, no restart)
         ratio_test = ne > 0 and o.lin_ratio > 0 and self.k == 1 and float(np.sum(s)) > o.ctol
         Cp = ev.J_eq @ p if ratio_test else None
+        local = self.consistent and self.full_prev
         for bt in range(o.max_backtracks):
             if self.over():
                 break
             xt = np.clip(x + a * p, self.lo, self.hi)
-            et = self.evaluate(xt, False)              # derivatives only once accepted
+            der = local and bt == 0
+            et = self.evaluate(xt, der)                # else derivatives only once accepted
             if np.isfinite(et.f) and self.merit(et) <= phi0 + 1e-4 * a * D:
                 if ratio_test and _lin_ratio(ev.c_eq, ev.c_eq + a * Cp, et.c_eq) < o.lin_ratio:
                     a *= 0.5
                     continue
-                return a, xt
+                return a, xt, et if der else None
             if bt == 0 and ne and et.c_eq is not None and np.isfinite(et.f):
                 # second-order correction: re-solve with c <- c(x + p) - C p
                 qs = self.qp_step(ev, H, et.c_eq - ev.J_eq @ p, p_start=p, rho_aug=rho_aug)
@@ -507,6 +513,6 @@ class _Solver:
                 xs = np.clip(x + qs.x[:self.n], self.lo, self.hi)
                 es = self.evaluate(xs, False)
                 if np.isfinite(es.f) and self.merit(es) <= phi0 + 1e-4 * D:
-                    return a, xs
+                    return a, xs, None
             a *= 0.5
         return None
