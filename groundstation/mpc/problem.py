@@ -252,7 +252,7 @@ class MPCProblem:
             opts = SQPOptions(**{**opts.__dict__, "deadline": t0 + deadline})
         res = sqp(evaluate, z0, zlo, zhi, opts)
         its, qits = res.iterations, res.qp_iterations
-        rng = np.random.default_rng(12345)
+        rng = None                        # seeded on first use (a Generator costs ~30 us a solve)
         ropts = SQPOptions(**{**opts.__dict__, "max_iter": min(opts.max_iter, 40)})
         # restart points: U = 0 first when the solve was warm-started (a shifted
         # warm start can sit in a poor basin; U = 0 is the thesis's cold start),
@@ -264,6 +264,8 @@ class MPCProblem:
                 break
             if opts.deadline is not None and time.perf_counter() >= opts.deadline:
                 break
+            if i >= len(starts) and rng is None:
+                rng = np.random.default_rng(12345)
             zs = starts[i] if i < len(starts) else rng.uniform(zlo, zhi)
             cand = sqp(evaluate, zs, zlo, zhi, ropts if i >= len(starts) else opts)
             its, qits = its + cand.iterations, qits + cand.qp_iterations
