@@ -176,11 +176,12 @@ def _casadi_nlp(inst: Instance):
 # the exact Hessian and with L-BFGS, and CasADi's own SQP (sqpmethod) with its active-set
 # QP qrqp and the exact Hessian (no convexification).
 _QUIET_IPOPT = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False, "ipopt.tol": 1e-10,
-                "ipopt.max_iter": 500}
+                "ipopt.max_iter": 500, "show_eval_warnings": False}
 CASADI_SOLVERS = {
     "ipopt": ("ipopt", _QUIET_IPOPT),
     "ipopt_lbfgs": ("ipopt", {**_QUIET_IPOPT, "ipopt.hessian_approximation": "limited-memory"}),
     "sqpmethod_qrqp": ("sqpmethod", {"qpsol": "qrqp", "max_iter": 100, "print_time": False, "print_header": False,
+                                     "show_eval_warnings": False,
                                      "print_iteration": False, "print_status": False, "error_on_fail": False,
                                      "qpsol_options": {"print_iter": False, "print_header": False,
                                                        "print_info": False, "error_on_fail": False}}),
@@ -278,8 +279,9 @@ def converged(row: dict) -> bool:
 
 
 def _repeats(fn, cap: int, budget_s: float) -> int:
-    """Untimed warm-up call; then as many repetitions as fit in budget_s (<= cap; 3 at
-    least if a solve takes under budget_s / 3, else 1)."""
+    """A first call (builds the solver), a timed second one; then as many repetitions as
+    fit in budget_s (<= cap; 3 at least if a solve takes under budget_s / 3, else 1)."""
+    fn()
     t = time.perf_counter()
     fn()
     dt = time.perf_counter() - t
