@@ -128,7 +128,16 @@ class SQPResult:
 
 
 def _viol(ev: Evaluation) -> tuple[float, float]:
-    """(l1 norm, max norm) of the constraint violation."""
+    """(l1 norm, max norm) of the constraint violation (computed once per Evaluation: the
+    merit, the tests and the result ask for it several times an iteration)."""
+    cached = ev.__dict__.get("_viol")
+    if cached is not None:
+        return cached
+    ev.__dict__["_viol"] = out = _violation(ev)
+    return out
+
+
+def _violation(ev: Evaluation) -> tuple[float, float]:
     v1, vm = 0.0, 0.0
     if ev.c_eq is not None and ev.c_eq.size:
         a = np.abs(ev.c_eq)
