@@ -311,9 +311,151 @@ done:
     return ret;
 }
 
+
+/* sens6_att(Z (ns x 4 x 7), hs (ns), sc (ns), J (3), L (3 x m), ends (P x 7), norms (P), normalize,
+ *           P, n_sub, m, rows, A out (ns x 4 x 7 x 7), Phi out (ns x 7 x 7),
+ *           Za out (ns x 4 x rows x N), Sst out ((P+1) x 7 x N), Spre out (P x 4 x N)):
+ * forward sensitivities of the 6DOF attitude a = (q, w) through the RK4 stages of
+ * att_sweep6 (sensitivities._sens6, attitude part). Per sub-step n of step j with
+ * S = d a_n / dU and stage Jacobians A_i = d g / d a (z_i), B = d g / du = [0; sc L / J]:
+ *     dz_1 = S,  dk_i = A_i dz_i + B E_j,  dz_{i+1} = S + c_i h dk_i  (c = 1/2, 1/2, 1),
+ *     S <- S + h/6 (dk_1 + 2 dk_2 + 2 dk_3 + dk_4);
+ * Phi_n = d a_{n+1} / d a_n the same recursion from I without B (the adjoint sweep of
+ * weighted_hessian6); at a step end Spre = S_q, then S_q <- (S_q - q q^T S_q) / |q|.
+ * Za keeps the first ``rows`` rows (4: q, 7: q and w) of every stage's dz_i. */
+static void att_jac(const double *z, const double *cc, double *A)
+{
+    double hq1 = 0.5 * z[0], hq2 = 0.5 * z[1], hq3 = 0.5 * z[2], hq4 = 0.5 * z[3];
+    double w1 = z[4], w2 = z[5], w3 = z[6], hw1 = 0.5 * w1, hw2 = 0.5 * w2, hw3 = 0.5 * w3;
+    const double r[49] = {0.0, hw3, -hw2, hw1, hq4, -hq3, hq2,
+                          -hw3, 0.0, hw1, hw2, hq3, hq4, -hq1,
+                          hw2, -hw1, 0.0, hw3, -hq2, hq1, hq4,
+                          -hw1, -hw2, -hw3, 0.0, -hq1, -hq2, -hq3,
+                          0.0, 0.0, 0.0, 0.0, 0.0, -cc[0] * w3, -cc[0] * w2,
+                          0.0, 0.0, 0.0, 0.0, -cc[1] * w3, 0.0, -cc[1] * w1,
+                          0.0, 0.0, 0.0, 0.0, -cc[2] * w2, -cc[2] * w1, 0.0};
+    memcpy(A, r, sizeof(r));
+}
+
+/* out (7 x ncol) = A (7 x 7) X (7 x ncol) */
+static void mul7(const double *A, const double *X, double *out, Py_ssize_t ncol)
+{
+    for (int r = 0; r < 7; r++) {
+        double *o = out + r * ncol;
+        for (Py_ssize_t c = 0; c < ncol; c++)
+            o[c] = 0.0;
+        for (int k = 0; k < 7; k++) {
+            double a = A[r * 7 + k];
+            if (a == 0.0)
+                continue;
+            const double *x = X + k * ncol;
+            for (Py_ssize_t c = 0; c < ncol; c++)
+                o[c] += a * x[c];
+        }
+    }
+}
+
+static PyObject *sens6_att(PyObject *self, PyObject *args)
+{
+    Py_buffer b[12];
+    int normalize, P, n_sub, m, rows;
+    (void)self;
+    memset(b, 0, sizeof(b));
+    if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*y*iiiiiw*w*w*w*w*", &b[0], &b[1], &b[2], &b[3], &b[4], &b[5], &b[6],
+                          &normalize, &P, &n_sub, &m, &rows, &b[7], &b[8], &b[9], &b[10], &b[11]))
+        return NULL;
+    PyObject *ret = NULL;
+    double *work = NULL;
+    const Py_ssize_t N = (Py_ssize_t)P * m, ns = (Py_ssize_t)P * n_sub;
+    if (rows != 4 && rows != 7) {
+        PyErr_SetString(PyExc_ValueError, "_rollcore.sens6_att: rows must be 4 or 7");
+        goto done;
+    }
+    if (!(need(&b[0], ns * 28, 8, "Z") && need(&b[1], ns, 8, "hs") && need(&b[2], ns, 8, "sc") &&
+          need(&b[3], 3, 8, "J") && need(&b[4], 3 * m, 8, "L") && need(&b[5], 7 * P, 8, "ends") &&
+          need(&b[6], P, 8, "norms") && need(&b[7], ns * 4 * 49, 8, "A") && need(&b[8], ns * 49, 8, "Phi") &&
+          need(&b[9], ns * 4 * rows * N, 8, "Za") && need(&b[10], (P + 1) * 7 * N, 8, "Sst") &&
+          need(&b[11], P * 4 * N, 8, "Spre")))
+        goto done;
+    const double *Z = b[0].buf, *hs = b[1].buf, *scs = b[2].buf, *J = b[3].buf, *L = b[4].buf;
+    const double *ends = b[5].buf, *norms = b[6].buf;
+    double *Aout = b[7].buf, *Phi = b[8].buf, *Za = b[9].buf, *Sst = b[10].buf, *Spre = b[11].buf;
+    double cc[3] = {(J[2] - J[1]) / J[0], (J[0] - J[2]) / J[1], (J[1] - J[0]) / J[2]};
+    static const double cst[3] = {0.5, 0.5, 1.0}, bw[4] = {1.0, 2.0, 2.0, 1.0};
+    work = malloc(sizeof(double) * (size_t)(4 * 7 * N + 4 * 49 + 16));
+    if (!work) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    double *S = work, *dz = S + 7 * N, *dk = dz + 7 * N, *acc = dk + 7 * N;
+    double *P7 = acc + 7 * N, *Q7 = P7 + 49, *Pacc = Q7 + 49;
+    Py_ssize_t c;
+    int j, k, i, r;
+    memset(S, 0, sizeof(double) * 7 * N);
+    memset(Sst, 0, sizeof(double) * 7 * N);
+    for (j = 0; j < P; j++) {
+        for (k = 0; k < n_sub; k++) {
+            Py_ssize_t n = (Py_ssize_t)j * n_sub + k;
+            double h = hs[n], sc = scs[n];
+            memset(acc, 0, sizeof(double) * 7 * N);
+            memset(Pacc, 0, sizeof(double) * 49);
+            for (i = 0; i < 4; i++) {
+                double *Ai = Aout + (n * 4 + i) * 49;
+                att_jac(Z + (n * 4 + i) * 7, cc, Ai);
+                /* dz_i = S + c_{i-1} h dk_{i-1} (dz_1 = S); Phi's recursion from I */
+                if (i == 0) {
+                    memcpy(dz, S, sizeof(double) * 7 * N);
+                    for (r = 0; r < 49; r++)
+                        P7[r] = (r % 8 == 0) ? 1.0 : 0.0;
+                } else {
+                    double f = cst[i - 1] * h;
+                    for (c = 0; c < 7 * N; c++)
+                        dz[c] = S[c] + f * dk[c];
+                    for (r = 0; r < 49; r++)
+                        P7[r] = ((r % 8 == 0) ? 1.0 : 0.0) + f * Q7[r];
+                }
+                double *zo = Za + (n * 4 + i) * rows * N;
+                memcpy(zo, dz, sizeof(double) * rows * N);
+                mul7(Ai, dz, dk, N);
+                for (r = 4; r < 7; r++)
+                    for (c = 0; c < m; c++)
+                        dk[r * N + j * m + c] += sc * L[(r - 4) * m + c] / J[r - 4];
+                mul7(Ai, P7, Q7, 7);
+                for (c = 0; c < 7 * N; c++)
+                    acc[c] += bw[i] * dk[c];
+                for (r = 0; r < 49; r++)
+                    Pacc[r] += bw[i] * Q7[r];
+            }
+            for (c = 0; c < 7 * N; c++)
+                S[c] += h / 6.0 * acc[c];
+            for (r = 0; r < 49; r++)
+                Phi[n * 49 + r] = ((r % 8 == 0) ? 1.0 : 0.0) + h / 6.0 * Pacc[r];
+        }
+        memcpy(Spre + (Py_ssize_t)j * 4 * N, S, sizeof(double) * 4 * N);
+        if (normalize) {
+            const double *qn = ends + 7 * j;
+            for (c = 0; c < N; c++) {
+                double d = qn[0] * S[c] + qn[1] * S[N + c] + qn[2] * S[2 * N + c] + qn[3] * S[3 * N + c];
+                for (r = 0; r < 4; r++)
+                    S[r * N + c] = (S[r * N + c] - qn[r] * d) / norms[j];
+            }
+        }
+        memcpy(Sst + (Py_ssize_t)(j + 1) * 7 * N, S, sizeof(double) * 7 * N);
+    }
+    ret = Py_None;
+    Py_INCREF(ret);
+done:
+    free(work);
+    for (int k2 = 0; k2 < 12; k2++)
+        if (b[k2].obj)
+            PyBuffer_Release(&b[k2]);
+    return ret;
+}
+
 static PyMethodDef methods[] = {
     {"rollout3", rollout3, METH_VARARGS, "3DOF rollout with sensitivities (see groundstation/mpc/sensitivities.py)."},
     {"att_sweep6", att_sweep6, METH_VARARGS, "6DOF attitude RK4 stage points (see sensitivities._att_sweep6)."},
+    {"sens6_att", sens6_att, METH_VARARGS, "6DOF attitude forward sensitivities (see sensitivities._sens6)."},
     {"hessian3", hessian3, METH_VARARGS, "3DOF weighted Hessian (see sensitivities.weighted_hessian3)."},
     {NULL, NULL, 0, NULL}};
 

@@ -240,77 +240,20 @@ def _sens6(x0, U, p, sched, normalize, pl, fw, aux=None):
     hs, sc = pl["hs"], pl["sc"]
     Z, ends, norms = fw["Z"], fw["ends"], fw["norms"]
     J = p.inertia
-    # ---- attitude stage Jacobians A_i (ns, 4, na, na) and B_i (na, m)
+    # ---- attitude (compiled, _rollcore.sens6_att): stage Jacobians A_i (ns, 4, na, na), the
+    # sub-step maps Phi_n = d a_{n+1} / d a_n (ns, na, na), the stage sensitivities
+    # dz_i / dU (ns, 4, rows, N; rows: q, plus w for the Hessian), S at the step ends
+    # (renormalised) and the step-end q sensitivities before renormalising (Spre)
     na = 7
-    A = np.zeros((ns, 4, na, na))
-    q1, q2, q3, q4s = (Z[..., i] for i in range(4))
-    w1, w2, w3 = (Z[..., 4 + i] for i in range(3))
-    cx, cy, cz = (J[2] - J[1]) / J[0], (J[0] - J[2]) / J[1], (J[1] - J[0]) / J[2]
-    hw1, hw2, hw3 = 0.5 * w1, 0.5 * w2, 0.5 * w3
-    hq1, hq2, hq3, hq4 = 0.5 * q1, 0.5 * q2, 0.5 * q3, 0.5 * q4s
-    # 0.5 Omega(w) (d qdot / d q) and 0.5 Xi(q) (d qdot / d w)
-    A[..., 0, 1], A[..., 0, 2], A[..., 0, 3] = hw3, -hw2, hw1
-    A[..., 1, 0], A[..., 1, 2], A[..., 1, 3] = -hw3, hw1, hw2
-    A[..., 2, 0], A[..., 2, 1], A[..., 2, 3] = hw2, -hw1, hw3
-    A[..., 3, 0], A[..., 3, 1], A[..., 3, 2] = -hw1, -hw2, -hw3
-    A[..., 0, 4], A[..., 0, 5], A[..., 0, 6] = hq4, -hq3, hq2
-    A[..., 1, 4], A[..., 1, 5], A[..., 1, 6] = hq3, hq4, -hq1
-    A[..., 2, 4], A[..., 2, 5], A[..., 2, 6] = -hq2, hq1, hq4
-    A[..., 3, 4], A[..., 3, 5], A[..., 3, 6] = -hq1, -hq2, -hq3
-    A[..., 4, 5], A[..., 4, 6] = -cx * w3, -cx * w2
-    A[..., 5, 4], A[..., 5, 6] = -cy * w3, -cy * w1
-    A[..., 6, 4], A[..., 6, 5] = -cz * w2, -cz * w1
-    Bt = np.zeros((na, m))
-    Bt[4:7] = p.L / J[:, None]
-
-    # ---- local sub-step maps, batched over sub-steps: M_i (ns, 4, na, na+m)
-    M = np.empty((ns, 4, na, na + m))
-    M1 = np.zeros((na, na + m))
-    M1[:, :na] = np.eye(na)
-    Bpad = np.zeros((na, na + m))
-    Bpad[:, na:] = Bt
-    Bpad = Bpad * sc[:, None, None]                  # (ns, na, na+m): input scale s_n
-    h3 = hs[:, None, None]
-    M[:, 0] = M1
-    K = np.empty((ns, 4, na, na + m))
-    for i, c in enumerate((0.5 * h3, 0.5 * h3, h3)):
-        K[:, i] = A[:, i] @ M[:, i] + Bpad
-        M[:, i + 1] = M1 + c * K[:, i]
-    K[:, 3] = A[:, 3] @ M[:, 3] + Bpad
-    PG = M1 + h3 / 6.0 * (K[:, 0] + 2 * K[:, 1] + 2 * K[:, 2] + K[:, 3])
-
-    # ---- chain over sub-steps: S_n = d a_n / d U (attitude rows). Within step j,
-    # S_{j,k+1} = T_{j,k} S_{j,k} + G_{j,k} E_j (T = PG[.., :na], G = PG[.., na:]), so
-    # S_{j,k} = Pi_{j,k} S_{j,0} + gam_{j,k} E_j with Pi, gam built for all steps at once;
-    # then only the step starts are chained (renormalisation at the step ends).
-    PGr = PG.reshape(P, n_sub, na, na + m)
-    Pi = np.empty((P, n_sub + 1, na, na + m))                   # [Pi | gam]
-    Pi[:, 0] = M1
-    for k in range(n_sub):
-        Pi[:, k + 1] = PGr[:, k, :, :na] @ Pi[:, k]
-        Pi[:, k + 1, :, na:] += PGr[:, k, :, na:]
-    Sst = np.zeros((P + 1, na, N))                               # S at the step starts / ends
-    Sn = np.zeros((na, N))
-    Spre = np.empty((P, 4, N))                                   # step-end q before renormalising
-    for j in range(P):
-        Sn = Pi[j, n_sub, :, :na] @ Sn
-        Sn[:, j * m:(j + 1) * m] += Pi[j, n_sub, :, na:]
-        Spre[j] = Sn[0:4]
-        if normalize:
-            qn = ends[j, 0:4]
-            Sn[0:4] = (Sn[0:4] - np.outer(qn, qn @ Sn[0:4])) / norms[j]
-        Sst[j + 1] = Sn
-    # sub-step starts k = 0..n_sub-1 of every step
-    Sa = Pi[:, :n_sub, :, :na] @ Sst[:P, None]                   # (P, n_sub, na, N)
-    Sa5 = Sa.reshape(P, n_sub, na, P, m)
-    Sa5[np.arange(P), :, :, np.arange(P), :] += Pi[:, :n_sub, :, na:]
-    Sa = Sa.reshape(ns, na, N)
-    # stage quaternion sensitivities: Zq_{n,i} = M_i[0:4, :na] S_n + M_i[0:4, na:] E_j
-    rows = na if aux is not None else 4                         # (q, w) rows for the Hessian
-    Zq = M[:, :, 0:rows, :na] @ Sa[:, None]                     # (ns, 4, rows, N)
-    jn = np.arange(ns) // n_sub
-    Zr = Zq.reshape(ns, 4, rows, P, m)
-    Zr[np.arange(ns), :, :, jn, :] += M[:, :, 0:rows, na:]
+    rows = na if aux is not None else 4
+    A = np.empty((ns, 4, na, na))
+    PGa = np.empty((ns, na, na))
+    Zq = np.empty((ns, 4, rows, N))
+    Sst = np.empty((P + 1, na, N))
+    Spre = np.empty((P, 4, N))
+    _rollcore.sens6_att(np.ascontiguousarray(Z), hs, sc, np.ascontiguousarray(J, dtype=float),
+                        np.ascontiguousarray(p.L, dtype=float), np.ascontiguousarray(ends), norms, int(normalize),
+                        P, n_sub, m, rows, A, PGa, Zq, Sst, Spre)
     if aux is not None:
         Za = Zq
         Zq = np.ascontiguousarray(Za[:, :, 0:4])
@@ -350,7 +293,7 @@ def _sens6(x0, U, p, sched, normalize, pl, fw, aux=None):
     Ct[:, 2, 1] += a1
     dacc = (Dq / p.mass) @ Zq.reshape(4 * ns, 4, N)                     # (4 ns, 3, N)
     if aux is not None:
-        aux.update(A=A, PGa=PG[:, :, :na], Dq=Dq / p.mass, Za=Za.reshape(4 * ns, na, N), Spre=Spre,
+        aux.update(A=A, PGa=PGa, Dq=Dq / p.mass, Za=Za.reshape(4 * ns, na, N), Spre=Spre,
                    ends=ends, norms=norms, Zs=Zs, Fs=Fm, plan=pl, P=P, m=m, n_sub=n_sub, D=p.D, mass=p.mass, J=J,
                    normalize=normalize)
     du = (Ct @ p.D) * (pl["sc4"] / p.mass)[:, None, None]             # (4 ns, 3, m)
