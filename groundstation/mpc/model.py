@@ -143,7 +143,16 @@ class Model:
             return self._last[1]          # the point just evaluated (MPCProblem.solve's final states)
         aux = {} if hess and derivatives and self.has_hessian else None
         X, S = self.rollout(z, derivatives, aux)
-        e, E = errors(X[1:], self.x_ref, self.att, self._E6)
+        if X.shape[1] == 6:
+            # 3DOF: errors() without its (P, 6, 6) Jacobian, of which only d e_th / d th is used
+            d = self.x_ref[4] - X[1:, 4]
+            e = X[1:] - self.x_ref
+            if self.att is AttitudeError.HALF_ANGLE:
+                e[:, 4], dth = 2.0 * np.sin(0.5 * d), -np.cos(0.5 * d)
+            else:
+                e[:, 4], dth = np.sin(d), -np.cos(d)
+        else:
+            e, E = errors(X[1:], self.x_ref, self.att, self._E6)
         re = e * self.sqrtQ
         ru = (self.umax * z).reshape(self.P, self.m) * self.sqrtR
         r = np.concatenate([re.ravel(), ru.ravel()])
@@ -155,7 +164,7 @@ class Model:
         if X.shape[1] == 6:
             # 3DOF: E = I except d e_th / d th (per step)
             dE = S[1:] * self.umax                       # (P, ne, N) d e_j / dz
-            dE[:, 4] *= E[:, 4, 4, None]
+            dE[:, 4] *= dth[:, None]
         else:
             dE = (E @ S[1:]) * self.umax
         Jr = np.empty((r.size, N))
