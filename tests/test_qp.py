@@ -113,3 +113,33 @@ def test_compiled_loop_rejects_wrong_buffer_sizes():
     args[1] = np.zeros(n + 1)
     with pytest.raises(ValueError, match="g has 32 bytes, expected 24"):
         _qpcore.active_set(*args, n, 0, 0, 0, 10, 1e-10)
+
+
+def test_elastic_qp_is_solve_qp_on_the_assembled_problem():
+    """The SQP's fused elastic QP equals solve_qp on the explicitly assembled arrays (same
+    start, same loop): same solution, multipliers and iteration count; an infeasible start
+    is refused (None) rather than solved differently."""
+    from groundstation.mpc.qp import solve_elastic_qp
+
+    rng = np.random.default_rng(3)
+    n, ne, nu, eps = 12, 4, 50.0, 1e-12
+    M = rng.normal(size=(n, n))
+    H, g = M @ M.T + np.eye(n), rng.normal(size=n)
+    J, c = rng.normal(size=(ne, n)), rng.normal(size=ne)
+    lo, hi = -0.3 * np.ones(n), 0.4 * np.ones(n)
+    z0 = np.concatenate([np.zeros(n), np.maximum(c, 0.0), np.maximum(-c, 0.0)])   # J 0 - s+ + s- = -c
+    m = n + 2 * ne
+    Hq = np.zeros((m, m))
+    Hq[:n, :n] = H
+    Hq[n:, n:] = eps * np.eye(2 * ne)
+    ref = solve_qp(Hq, np.concatenate([g, np.full(2 * ne, nu)]), np.hstack([J, -np.eye(ne), np.eye(ne)]), -c,
+                   None, None, np.concatenate([lo, np.zeros(2 * ne)]), np.concatenate([hi, np.full(2 * ne, np.inf)]),
+                   x0=z0, max_iter=100)
+    q = solve_elastic_qp(H, g, J, c, nu, eps, lo, hi, z0, 100)
+    assert ref.status is QPStatus.OPTIMAL and q.status is QPStatus.OPTIMAL
+    assert q.iterations == ref.iterations
+    np.testing.assert_array_equal(q.x, ref.x)
+    np.testing.assert_array_equal(q.lam_eq, ref.lam_eq)
+    bad = z0.copy()
+    bad[n] += 1.0                                          # the equality rows no longer hold
+    assert solve_elastic_qp(H, g, J, c, nu, eps, lo, hi, bad, 100) is None

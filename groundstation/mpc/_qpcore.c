@@ -208,42 +208,20 @@ static int check_len(Py_buffer *b, Py_ssize_t n, Py_ssize_t item, const char *na
     return 1;
 }
 
-/* active_set(H, g, A_eq, A_in, b_in, lo, hi, x, side, W, lam, n, ne, ni, nW, max_iter, tol)
- * -> (iterations, converged, nW, n_lam). x (n), side (int8, n), W (int64, ni), lam
- * (ne + ni) are updated in place; lam[:n_lam] are the multipliers of the last solve. */
-static PyObject *active_set(PyObject *self, PyObject *args)
+/* The phase-2 loop (see the top of this file) on caller-owned arrays: x, side, W, lam are
+ * updated in place, *nW_io is the working-set size. Returns -1 if out of memory, else 0
+ * with the iteration count, whether it converged, and how many multipliers lam holds. */
+static int run_loop(const double *H, const double *g, const double *Ae, const double *Ai, const double *bi,
+                    const double *lo, const double *hi, double *x, int8_t *side, int64_t *W, double *lam, int n,
+                    int ne, int ni, int max_iter, double tol, int *nW_io, int *it_out, int *ok_out, int *nlam_out)
 {
-    Py_buffer bH, bg, bAe, bAi, bbi, blo, bhi, bx, bs, bW, bl;
-    int n, ne, ni, nW, max_iter;
-    double tol;
-    (void)self;
-    if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*y*w*w*w*w*iiiiid", &bH, &bg, &bAe, &bAi, &bbi, &blo, &bhi, &bx, &bs,
-                          &bW, &bl, &n, &ne, &ni, &nW, &max_iter, &tol))
-        return NULL;
-    PyObject *ret = NULL;
+    int nW = *nW_io;
     double *work = NULL;
-    if (!(check_len(&bH, (Py_ssize_t)n * n, 8, "H") && check_len(&bg, n, 8, "g") &&
-          check_len(&bAe, (Py_ssize_t)ne * n, 8, "A_eq") && check_len(&bAi, (Py_ssize_t)ni * n, 8, "A_in") &&
-          check_len(&bbi, ni, 8, "b_in") && check_len(&blo, n, 8, "lo") && check_len(&bhi, n, 8, "hi") &&
-          check_len(&bx, n, 8, "x") && check_len(&bs, n, 1, "side") && check_len(&bW, ni, 8, "W") &&
-          check_len(&bl, ne + ni, 8, "lam")))
-        goto done;
-    if (nW < 0 || nW > ni) {
-        PyErr_SetString(PyExc_ValueError, "_qpcore.active_set: nW out of range");
-        goto done;
-    }
-    const double *H = bH.buf, *g = bg.buf, *Ae = bAe.buf, *Ai = bAi.buf, *bi = bbi.buf;
-    const double *lo = blo.buf, *hi = bhi.buf;
-    double *x = bx.buf, *lam = bl.buf;
-    int8_t *side = bs.buf;
-    int64_t *W = bW.buf;
     int M = n + ne + ni; /* largest KKT dimension */
     size_t nwork = (size_t)4 * M * M + (size_t)14 * M + 16;
     work = malloc(nwork * sizeof(double));
-    if (!work) {
-        PyErr_NoMemory();
-        goto done;
-    }
+    if (!work)
+        return -1;
     double *K = work, *K0 = K + M * M, *svd = K0 + M * M; /* solve_min_norm: 2 M^2 + 3 M */
     double *rhs = svd + 2 * M * M + 3 * M, *rhs0 = rhs + M, *sol = rhs0 + M, *grad = sol + M, *p = grad + M;
     double *nu = p + M;
@@ -254,7 +232,6 @@ static PyObject *active_set(PyObject *self, PyObject *args)
     for (i = 0; i < n; i++)
         if (fabs(g[i]) + 1.0 > gscale)
             gscale = 1.0 + fabs(g[i]);
-    Py_BEGIN_ALLOW_THREADS
     while (it < max_iter) {
         it++;
         int nF = 0;
@@ -400,10 +377,52 @@ static PyObject *active_set(PyObject *self, PyObject *args)
             W[nW++] = bj;
         }
     }
+    free(work);
+    *nW_io = nW;
+    *it_out = it;
+    *ok_out = ok;
+    *nlam_out = nlam;
+    return 0;
+}
+
+/* active_set(H, g, A_eq, A_in, b_in, lo, hi, x, side, W, lam, n, ne, ni, nW, max_iter, tol)
+ * -> (iterations, converged, nW, n_lam). x (n), side (int8, n), W (int64, ni), lam
+ * (ne + ni) are updated in place; lam[:n_lam] are the multipliers of the last solve. */
+static PyObject *active_set(PyObject *self, PyObject *args)
+{
+    Py_buffer bH, bg, bAe, bAi, bbi, blo, bhi, bx, bs, bW, bl;
+    int n, ne, ni, nW, max_iter;
+    double tol;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*y*w*w*w*w*iiiiid", &bH, &bg, &bAe, &bAi, &bbi, &blo, &bhi, &bx, &bs,
+                          &bW, &bl, &n, &ne, &ni, &nW, &max_iter, &tol))
+        return NULL;
+    PyObject *ret = NULL;
+    if (!(check_len(&bH, (Py_ssize_t)n * n, 8, "H") && check_len(&bg, n, 8, "g") &&
+          check_len(&bAe, (Py_ssize_t)ne * n, 8, "A_eq") && check_len(&bAi, (Py_ssize_t)ni * n, 8, "A_in") &&
+          check_len(&bbi, ni, 8, "b_in") && check_len(&blo, n, 8, "lo") && check_len(&bhi, n, 8, "hi") &&
+          check_len(&bx, n, 8, "x") && check_len(&bs, n, 1, "side") && check_len(&bW, ni, 8, "W") &&
+          check_len(&bl, ne + ni, 8, "lam")))
+        goto done;
+    if (nW < 0 || nW > ni) {
+        PyErr_SetString(PyExc_ValueError, "_qpcore.active_set: nW out of range");
+        goto done;
+    }
+    const double *H = bH.buf, *g = bg.buf, *Ae = bAe.buf, *Ai = bAi.buf, *bi = bbi.buf;
+    const double *lo = blo.buf, *hi = bhi.buf;
+    double *x = bx.buf, *lam = bl.buf;
+    int8_t *side = bs.buf;
+    int64_t *W = bW.buf;
+    int it = 0, ok = 0, nlam = 0, rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = run_loop(H, g, Ae, Ai, bi, lo, hi, x, side, W, lam, n, ne, ni, max_iter, tol, &nW, &it, &ok, &nlam);
     Py_END_ALLOW_THREADS
+    if (rc < 0) {
+        PyErr_NoMemory();
+        goto done;
+    }
     ret = Py_BuildValue("(iiii)", it, ok, nW, nlam);
 done:
-    free(work);
     PyBuffer_Release(&bH);
     PyBuffer_Release(&bg);
     PyBuffer_Release(&bAe);
@@ -418,8 +437,110 @@ done:
     return ret;
 }
 
+
+/* elastic_qp(H (n x n), g (n), J (ne x n), c (ne), nu, eps, lox (n), hix (n), z (n + 2 ne), lam (ne),
+ *            n, ne, max_iter, tol, feas_tol) -> (iterations, status): the SQP's elastic QP
+ *     min 1/2 p^T H p + g^T p + nu 1^T (s+ + s-) + eps/2 |s|^2
+ *     s.t. J p - s+ + s- = -c,   lox <= p <= hix,   s >= 0
+ * assembled here (variables z = [p, s+, s-]) and solved by the same loop from the start z
+ * (updated in place to the solution; lam the multipliers of the equality rows), as
+ * solve_qp would from that start. status: 0 optimal, 1 iteration cap, 2 the start is not
+ * feasible (nothing solved: the caller runs solve_qp, whose phase 1 handles it). */
+static PyObject *elastic_qp(PyObject *self, PyObject *args)
+{
+    Py_buffer b[10];
+    double nu, eps, tol, feas_tol;
+    int n, ne, max_iter;
+    (void)self;
+    memset(b, 0, sizeof(b));
+    if (!PyArg_ParseTuple(args, "y*y*y*y*ddy*y*w*w*iiidd", &b[0], &b[1], &b[2], &b[3], &nu, &eps, &b[4], &b[5],
+                          &b[6], &b[7], &n, &ne, &max_iter, &tol, &feas_tol))
+        return NULL;
+    PyObject *ret = NULL;
+    double *A = NULL;
+    const int m = n + 2 * ne;
+    if (!(check_len(&b[0], (Py_ssize_t)n * n, 8, "H") && check_len(&b[1], n, 8, "g") &&
+          check_len(&b[2], (Py_ssize_t)ne * n, 8, "J") && check_len(&b[3], ne, 8, "c") &&
+          check_len(&b[4], n, 8, "lox") && check_len(&b[5], n, 8, "hix") && check_len(&b[6], m, 8, "z") &&
+          check_len(&b[7], ne, 8, "lam")))
+        goto done;
+    const double *H = b[0].buf, *g = b[1].buf, *J = b[2].buf, *c = b[3].buf, *lox = b[4].buf, *hix = b[5].buf;
+    double *z = b[6].buf, *lam = b[7].buf;
+    /* Hq (m x m), gq, Aeq (ne x m), lo, hi (m), side (m) in one block */
+    size_t sz = (size_t)m * m + 3 * (size_t)m + (size_t)ne * m + (size_t)m + 1;
+    A = calloc(sz, sizeof(double));
+    if (!A) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    double *Hq = A, *gq = Hq + (size_t)m * m, *lo = gq + m, *hi = lo + m, *Aeq = hi + m;
+    int8_t *side = (int8_t *)(Aeq + (size_t)ne * m);
+    int i, j;
+    for (i = 0; i < n; i++)
+        memcpy(Hq + (size_t)i * m, H + (size_t)i * n, sizeof(double) * n);
+    for (i = n; i < m; i++)
+        Hq[(size_t)i * m + i] = eps;
+    for (i = 0; i < m; i++) {
+        gq[i] = i < n ? g[i] : nu;
+        lo[i] = i < n ? lox[i] : 0.0;
+        hi[i] = i < n ? hix[i] : INFINITY;
+    }
+    for (i = 0; i < ne; i++) {
+        memcpy(Aeq + (size_t)i * m, J + (size_t)i * n, sizeof(double) * n);
+        Aeq[(size_t)i * m + n + i] = -1.0;
+        Aeq[(size_t)i * m + n + ne + i] = 1.0;
+    }
+    /* feasibility of the start (solve_qp's test: max violation <= feas_tol) */
+    double v = 0.0;
+    for (i = 0; i < ne; i++) {
+        double r = c[i];
+        for (j = 0; j < m; j++)
+            r += Aeq[(size_t)i * m + j] * z[j];
+        if (fabs(r) > v)
+            v = fabs(r);
+    }
+    for (i = 0; i < m; i++) {
+        if (lo[i] - z[i] > v)
+            v = lo[i] - z[i];
+        if (z[i] - hi[i] > v)
+            v = z[i] - hi[i];
+    }
+    if (!(v <= feas_tol)) {
+        ret = Py_BuildValue("(ii)", 0, 2);
+        goto done;
+    }
+    for (i = 0; i < m; i++)
+        side[i] = z[i] <= lo[i] ? -1 : (z[i] >= hi[i] ? 1 : 0);
+    int it = 0, ok = 0, nlam = 0, nW = 0, rc;
+    int64_t Wd[1] = {0};
+    double *lamb = malloc(sizeof(double) * (size_t)(ne > 0 ? ne : 1));
+    if (!lamb) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    Py_BEGIN_ALLOW_THREADS
+    rc = run_loop(Hq, gq, Aeq, NULL, NULL, lo, hi, z, side, Wd, lamb, m, ne, 0, max_iter, tol, &nW, &it, &ok, &nlam);
+    Py_END_ALLOW_THREADS
+    if (rc < 0) {
+        free(lamb);
+        PyErr_NoMemory();
+        goto done;
+    }
+    for (i = 0; i < ne; i++)
+        lam[i] = nlam >= ne ? lamb[i] : 0.0;
+    free(lamb);
+    ret = Py_BuildValue("(ii)", it, ok ? 0 : 1);
+done:
+    free(A);
+    for (int k = 0; k < 10; k++)
+        if (b[k].obj)
+            PyBuffer_Release(&b[k]);
+    return ret;
+}
+
 static PyMethodDef methods[] = {
     {"active_set", active_set, METH_VARARGS, "Phase-2 active-set loop (see groundstation/mpc/qp.py)."},
+    {"elastic_qp", elastic_qp, METH_VARARGS, "The SQP's elastic QP, assembled and solved (see sqp.qp_step)."},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_qpcore",

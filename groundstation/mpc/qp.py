@@ -194,3 +194,35 @@ def _result(H, g, A_eq, b_eq, A_in, b_in, lo, hi, x, side, W_in, lam, iters, sta
     nu = np.where(side != 0, -side * r, 0.0)
     return QPResult(x, status, iters, lam_eq, lam_in, nu, side,
                     violation(x, A_eq, b_eq, A_in, b_in, lo, hi), float(0.5 * x @ H @ x + g @ x), W_in)
+
+
+@dataclass
+class ElasticQPResult:
+    """Result of ``solve_elastic_qp``: x = [p, s+, s-], status, iterations, lam_eq (ne,)."""
+
+    x: np.ndarray
+    status: QPStatus
+    iterations: int
+    lam_eq: np.ndarray
+
+
+def solve_elastic_qp(H, g, J, c, nu: float, eps: float, lo, hi, z0, max_iter: int,
+                     tol: float = 1e-10, feas_tol: float = 1e-9) -> ElasticQPResult | None:
+    """The SQP's elastic QP (sqp.py module docstring), without general inequalities:
+        min 1/2 p^T H p + g^T p + nu 1^T (s+ + s-) + eps/2 |s|^2
+        s.t. J p - s+ + s- = -c,   lo <= p <= hi,   s+, s- >= 0,
+    assembled and solved in the compiled loop from the start z0 = [p0, s+, s-] (the same
+    QP, start and loop as ``solve_qp`` on the assembled arrays; without its Python-side
+    assembly and result bookkeeping). None if z0 is not feasible (then ``solve_qp``, with
+    its phase 1, is the one to call)."""
+    n, ne = g.size, c.size
+    z = np.array(z0, dtype=float)
+    lam = np.empty(ne)
+    f64 = np.ascontiguousarray
+    it, st = _qpcore.elastic_qp(f64(H, dtype=float), f64(g, dtype=float), f64(J, dtype=float),
+                                f64(c, dtype=float), float(nu), float(eps), f64(lo, dtype=float),
+                                f64(hi, dtype=float), z, lam, n, ne, int(max_iter), float(tol), float(feas_tol))
+    if st == 2:
+        return None
+    return ElasticQPResult(z, QPStatus.OPTIMAL if st == 0 else QPStatus.MAX_ITER, it, lam)
+

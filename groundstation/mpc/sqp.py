@@ -36,7 +36,7 @@ from enum import Enum
 
 import numpy as np
 
-from groundstation.mpc.qp import QPStatus, solve_qp
+from groundstation.mpc.qp import QPStatus, solve_elastic_qp, solve_qp
 
 
 class HessianKind(Enum):
@@ -426,11 +426,19 @@ class _Solver:
         # rho_aug C^T c makes the added term rho_aug/2 |C p + c|^2 = rho_aug/2 |s+ - s-|^2,
         # zero without slacks. Variables [p (n), s+ (ne), s- (ne)].
         n, ne, ni, x = self.n, self.ne, self.ni, self.x
+        c = e.c_eq if ceq_rhs is None else ceq_rhs
+        if ne and not ni:
+            # the MPC's QP (equality rows only): assembled and solved in one compiled call
+            g = e.grad + rho_aug * (e.J_eq.T @ c) if rho_aug else e.grad
+            z0 = self.elastic_start(e, c, np.zeros(n) if p_start is None else p_start.copy())
+            q = solve_elastic_qp(H, g, e.J_eq, c, self.nu, _EPS_SLACK, self.lo - x, self.hi - x, z0,
+                                 self.o.qp_max_iter)
+            if q is not None:
+                return q
         m = n + 2 * ne
         Hq = np.zeros((m, m))
         Hq[:n, :n] = H
         Hq[n:, n:] = _EPS_SLACK * np.eye(2 * ne)
-        c = e.c_eq if ceq_rhs is None else ceq_rhs
         gq = np.concatenate([e.grad + rho_aug * (e.J_eq.T @ c) if rho_aug else e.grad, np.full(2 * ne, self.nu)])
         Aeq = np.hstack([e.J_eq, -np.eye(ne), np.eye(ne)]) if ne else None
         lo_q = np.concatenate([self.lo - x, np.zeros(2 * ne)])
