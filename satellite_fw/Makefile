@@ -31,13 +31,14 @@ TESTS   := test_ontime test_sched_buf test_estimator test_lawicel test_loop test
 TEST_BIN:= $(TESTS:%=$(BUILD)/tests/%)
 
 .PHONY: all test clean fuzz fuzz-run asan
-all: $(BUILD)/tfr_fw $(GNC_SO)
+all: $(BUILD)/tfr_fw $(GNC_SO) $(BUILD)/est_replay
 
 $(GEN)/STAMP: $(ROOT)/protocol/tfr.xml $(ROOT)/protocol/tfr.dbc
 	cd $(ROOT) && $(abspath $(PYTHON)) -m protocol.codegen
 
 $(BUILD)/gen/vehicle_gen.c: tools/gen_vehicle.py $(wildcard $(ROOT)/sim_plant/vehicles/*.toml) \
                             $(ROOT)/sim_plant/vehicle.py $(ROOT)/satellite_fw/gnc/estimator.py \
+                            $(ROOT)/satellite_fw/gnc/attitude_filter.py \
                             $(ROOT)/satellite_fw/gnc/pd.py $(ROOT)/satellite_fw/gnc/allocation.py \
                             $(ROOT)/satellite_fw/gnc/piecewise.py $(ROOT)/satellite_fw/gnc/registry.py
 	$(PYTHON) tools/gen_vehicle.py $@
@@ -67,6 +68,10 @@ $(BUILD)/pic/vehicle_gen.o: $(BUILD)/gen/vehicle_gen.c
 
 $(GNC_SO): $(GNC:%=$(BUILD)/pic/%.o) $(BUILD)/pic/vehicle_gen.o
 	$(CC) $(CFLAGS) -shared $^ -o $@ $(LDLIBS)
+
+# the estimator on recorded inputs (tests/test_estimator_filters.py holds it to the Python reference)
+$(BUILD)/est_replay: tools/est_replay.c $(CORE_O)
+	$(CC) $(CFLAGS) $< $(CORE_O) -o $@ $(LDLIBS)
 
 $(BUILD)/tests/%: tests/%.c tests/fakes.h $(CORE_O)
 	@mkdir -p $(BUILD)/tests

@@ -63,7 +63,7 @@ class Plant:
         if x0.shape != (v.nx,) or not np.all(np.isfinite(x0)):
             raise ValueError(f"initial state must be {v.nx} finite values, got shape {x0.shape}")
         rng = np.random.default_rng(c.seed)
-        self._truth_rng, noise_rng = rng.spawn(2)
+        self._truth_rng, noise_rng = rng.spawn(2)  # same streams as before the gyro model
         n = v.n_thrusters
         scale, dirs, inertia = np.ones(n), None, np.array(v.inertia, float)
         fext = np.zeros(3 if v.dof == 6 else 2)
@@ -112,9 +112,13 @@ class Plant:
         on = np.minimum(np.round(on / v.on_time_quantum) * v.on_time_quantum, v.window)
         t0 = self.t
         pieces = self.thrusters.pieces(t0, on)
-        # Segment the period at every valve edge; the wrench is constant in between.
-        edges = sorted({t0, t0 + v.period} | {p.start for p in pieces} | {p.end for p in pieces})
+        # Segment the period at every valve edge and gyro sample instant; the wrench is
+        # constant in between.
+        gyro_t = self.sensors.gyro_times(t0)
+        edges = sorted({t0, t0 + v.period} | {p.start for p in pieces} | {p.end for p in pieces}
+                       | set(gyro_t.tolist()))
         x = self.x
+        gyro, j = [], 0
         for a, b in zip(edges[:-1], edges[1:], strict=True):
             act = [p for p in pieces if p.start < b - 1e-12 and p.end > a + 1e-12]
             if act:
@@ -123,6 +127,10 @@ class Plant:
                 u = np.zeros(self.params.D.shape[1])
             n = max(1, int(np.ceil((b - a) / self.config.max_step_s - 1e-9)))
             x = rk4(f, a, x, u, self.params, (b - a) / n, n)
+            while j < gyro_t.size and gyro_t[j] <= b + 1e-12:
+                gyro.append(self.sensors.gyro(x))
+                j += 1
         self.x = x
         self.k += 1
-        return StepResult(self.k - 1, self.t, self.measure(), x.copy(), on)
+        meas = self.sensors.measure(self.t, x, np.array(gyro), gyro_t)
+        return StepResult(self.k - 1, self.t, meas, x.copy(), on)

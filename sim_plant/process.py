@@ -81,25 +81,34 @@ class LockstepTimeout(RuntimeError):
 
 # ------------------------------------------------------------ CAN frames
 def sensor_frames(codec, vehicle: Vehicle, k: int, t: float, meas) -> list:
-    """PLANT_SYNC(k), then SENS_POS, SENS_VEL (velocity is not measured: valid 0), SENS_ATT,
-    SENS_RATE of one metrology sample (3DOF: z invalid, attitude as a rotation about +z)."""
+    """PLANT_SYNC(k); the global fix if the period has one: SENS_POS, SENS_VEL (velocity is not
+    measured: valid 0), SENS_ATT; then the period's gyro samples, SENS_RATE sub = 0..N-1, each
+    stamped with its sample time (3DOF: z invalid, attitude as a rotation about +z)."""
     seq = meas.seq % 256
     p = np.zeros(3)
     p[: meas.position.size] = meas.position
+    gyro = np.asarray(meas.rate, float).reshape(1, -1) if meas.gyro is None else np.asarray(meas.gyro, float)
     if vehicle.dof == 6:
-        q, w, valid_p, valid_w = meas.attitude / np.linalg.norm(meas.attitude), np.asarray(meas.rate), 7, 7
+        q, W, valid_p, valid_w = meas.attitude / np.linalg.norm(meas.attitude), gyro, 7, 7
     else:
         th = float(meas.attitude[0])
         q = np.array([0.0, 0.0, np.sin(th / 2), np.cos(th / 2)])
-        w, valid_p, valid_w = np.array([0.0, 0.0, meas.rate[0]]), 3, 4
+        W = np.zeros((gyro.shape[0], 3))
+        W[:, 2] = gyro[:, 0]
+        valid_p, valid_w = 3, 4
     enc = codec.encode
-    return [
-        enc("PLANT_SYNC", {"time_us": round(t * 1e6), "k": k}, t),
-        enc("SENS_POS", {"seq": seq, "valid": valid_p, "r_x": p[0], "r_y": p[1], "r_z": p[2]}, t),
-        enc("SENS_VEL", {"seq": seq, "valid": 0, "v_x": 0.0, "v_y": 0.0, "v_z": 0.0}, t),
-        enc("SENS_ATT", {"seq": seq, "q1": q[0], "q2": q[1], "q3": q[2], "q4": q[3]}, t),
-        enc("SENS_RATE", {"seq": seq, "valid": valid_w, "w_x": w[0], "w_y": w[1], "w_z": w[2]}, t),
-    ]
+    out = [enc("PLANT_SYNC", {"time_us": round(t * 1e6), "k": k}, t)]
+    if meas.fix:
+        out += [enc("SENS_POS", {"seq": seq, "valid": valid_p, "r_x": p[0], "r_y": p[1], "r_z": p[2]}, t),
+                enc("SENS_VEL", {"seq": seq, "valid": 0, "v_x": 0.0, "v_y": 0.0, "v_z": 0.0}, t),
+                enc("SENS_ATT", {"seq": seq, "q1": q[0], "q2": q[1], "q3": q[2], "q4": q[3]}, t)]
+    ts = [t] * W.shape[0] if meas.gyro_t is None else list(meas.gyro_t)
+    n = W.shape[0]
+    for j in range(n):
+        # the last sample is the period end (t); earlier ones keep their own sample time
+        out.append(enc("SENS_RATE", {"seq": seq, "valid": valid_w, "sub": j, "w_x": W[j, 0], "w_y": W[j, 1],
+                                     "w_z": W[j, 2]}, min(float(ts[j]), t) if j < n - 1 else t))
+    return out
 
 
 # ----------------------------------------------------------- the process

@@ -46,11 +46,34 @@ def parse_thruster_ids(text: str) -> tuple[int, ...]:
 
 @dataclass(frozen=True)
 class SensorNoise:
-    """1-sigma sensor noise of the metrology (SPEC sect. 3)."""
+    """The metrology (SPEC sect. 3; thesis 1.2): rate gyros sampled several times per
+    control period, global position/attitude fixes (ultrasound beacons) at a lower rate.
+
+    position_m, attitude_deg : 1-sigma noise of one global fix. rate_deg_s : 1-sigma
+    white noise of one gyro sample [deg/s]. gyro_bias_deg_s : 1-sigma of the constant
+    per-axis gyro bias drawn per run [deg/s]. gyro_samples_per_period : gyro samples per
+    control period (evenly spaced, the last at the period end). fix_every_periods : one
+    global fix every this many periods (at the period end). rationale : one sentence per
+    value (the source, or why it is an assumption); every value must have one.
+    """
 
     position_m: float
     attitude_deg: float
     rate_deg_s: float
+    gyro_bias_deg_s: float = 0.0
+    gyro_samples_per_period: int = 1
+    fix_every_periods: int = 1
+    rationale: dict = field(default_factory=dict, compare=False)
+
+    def __post_init__(self):
+        if not 1 <= int(self.gyro_samples_per_period) <= 32:
+            raise ValueError(f"gyro_samples_per_period must be 1..32 (CAN SENS_RATE.sub), "
+                             f"got {self.gyro_samples_per_period}")
+        if int(self.fix_every_periods) < 1:
+            raise ValueError(f"fix_every_periods must be >= 1, got {self.fix_every_periods}")
+        for name in ("position_m", "attitude_deg", "rate_deg_s", "gyro_bias_deg_s"):
+            if not float(getattr(self, name)) >= 0:
+                raise ValueError(f"sensors.{name} must be >= 0, got {getattr(self, name)}")
 
 
 @dataclass(frozen=True)
@@ -293,11 +316,26 @@ def _check(d: dict, path: Path) -> None:
         need(table, lambda x: isinstance(x, dict), "must be a table")
         known = {f for f in keys.__dataclass_fields__}
         required = {f for f, v in keys.__dataclass_fields__.items() if v.default is MISSING}
-        for key in sorted(required | set(d[table])):
+        for key in sorted((required | set(d[table])) - {"rationale"}):  # [sensors.rationale]: _sensors
             if key not in known:
                 raise ValueError(f"{path}: [{table}] unknown key {key}; known: {', '.join(sorted(known))}")
             need(key, lambda x, key=key: _num(x) and (x >= 0 or key == "table_slope_azimuth_deg"),
                  "must be a finite number >= 0", d[table], f"[{table}] ")
+
+
+def _sensors(path: Path, d: dict) -> SensorNoise:
+    """[sensors] with its [sensors.rationale]: every value needs a rationale line."""
+    d = dict(d)
+    why = d.pop("rationale", {})
+    if not isinstance(why, dict) or not all(isinstance(x, str) and x.strip() for x in why.values()):
+        raise ValueError(f"{path}: [sensors.rationale] must be a table of non-empty strings")
+    missing = sorted(set(d) - set(why))
+    if missing:
+        raise ValueError(f"{path}: [sensors.rationale] has no entry for {missing}")
+    for key in ("gyro_samples_per_period", "fix_every_periods"):
+        if key in d and (not isinstance(d[key], int) or isinstance(d[key], bool)):
+            raise ValueError(f"{path}: [sensors] {key} = {d[key]!r}: must be an integer")
+    return SensorNoise(**d, rationale=dict(why))
 
 
 def load_vehicle(name_or_path: str | Path) -> Vehicle:
@@ -325,7 +363,7 @@ def load_vehicle(name_or_path: str | Path) -> Vehicle:
         peak_thrust=float(d["peak_thrust_N"]), on_time_quantum=float(d["on_time_quantum_s"]),
         min_on_time=float(d["min_on_time_s"]), tank_capacity=float(d["tank_capacity_kg"]),
         isp=float(d["isp_s"]), directions=dirs, torques=_arr([t["torque_per_newton_m"] for t in thr]),
-        sensors=SensorNoise(**d["sensors"]), truth=TruthSpread(**d["truth"]),
+        sensors=_sensors(path, d["sensors"]), truth=TruthSpread(**d["truth"]),
         update_factor=int(d["mpc_update_factor"]), source=path,
     )
     if not 0 < v.window <= v.period:

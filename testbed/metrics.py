@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from sim_plant.dynamics import attitude_error_deg
 from sim_plant.goal import Tolerances, errors
 
 DEFAULT_TOLERANCES = Tolerances()
@@ -51,3 +52,24 @@ def summary(vehicle, t: np.ndarray, X: np.ndarray, x_ref: np.ndarray, thrusters,
         "failed": list(failed),
         "vehicle": vehicle.name,
     }
+
+
+def estimate_rms(dof: int, t: np.ndarray, X: np.ndarray, Xe: np.ndarray, window_s: float = 30.0) -> dict:
+    """RMS of the estimate against the truth over the last ``window_s`` of the run (SPEC 6a
+    ``estimate_rms``): position [m] (norm of the error vector), attitude [deg] (rotation
+    angle between the two attitudes), rate [deg/s] (norm). X, Xe: (n, nx) at the times t."""
+    sel = t >= t[-1] - window_s - 1e-9
+    X, Xe = np.asarray(X)[sel], np.asarray(Xe)[sel]
+    if dof == 6:
+        dp = np.linalg.norm(X[:, 0:3] - Xe[:, 0:3], axis=1)
+        da = np.array([attitude_error_deg(a, b) for a, b in zip(Xe[:, 6:10], X[:, 6:10], strict=True)])
+        dw = np.linalg.norm(X[:, 10:13] - Xe[:, 10:13], axis=1)
+    else:
+        dp = np.linalg.norm(X[:, 0:2] - Xe[:, 0:2], axis=1)
+        da = np.array([attitude_error_deg(a[4:5], b[4:5]) for a, b in zip(Xe, X, strict=True)])
+        dw = np.abs(X[:, 5] - Xe[:, 5])
+
+    def rms(e):
+        return float(np.sqrt(np.mean(np.square(e))))
+    return {"position_m": rms(dp), "attitude_deg": rms(da), "rate_deg_s": float(np.degrees(rms(dw))),
+            "window_s": window_s}

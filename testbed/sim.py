@@ -28,7 +28,7 @@ from sim_plant.maneuvers import maneuver
 from sim_plant.plant import Plant, PlantConfig
 from sim_plant.thrusters import ThrusterFailure
 from sim_plant.vehicle import Vehicle, load_vehicle
-from testbed.metrics import summary
+from testbed.metrics import estimate_rms, summary
 
 
 @dataclass(frozen=True)
@@ -120,6 +120,7 @@ def run_sim(opts: SimOptions, progress: Callable[[int, int], None] | None = None
     ctrl = CONTROLLERS[opts.controller](v, mask, x_ref, opts)
     n = int(round(opts.duration_s / v.period))
     ts, X, U = [plant.t], [plant.x.copy()], []
+    Xe = []
     wall = time.perf_counter()
     x_est = plant.x.copy()
     kf = None
@@ -128,11 +129,12 @@ def run_sim(opts: SimOptions, progress: Callable[[int, int], None] | None = None
 
         kf = Estimator(v)
         m = plant.measure()
-        x_est = kf.step(None, mask, m.position, m.attitude, m.rate)
+        x_est = kf.step(None, mask, m.position, m.attitude, m.rate, m.gyro, m.fix)
     for k in range(n):
         if not told and plant.t >= opts.failure_time_s - 1e-9:
             told, mask = True, failed_mask
             ctrl = CONTROLLERS[opts.controller](v, mask, x_ref, opts)
+        Xe.append(np.asarray(x_est, float).copy())
         forces = np.asarray(ctrl.step(k, plant.t, x_est), float)
         forces[mask] = 0.0
         res = plant.step(v.on_times(forces))
@@ -143,15 +145,18 @@ def run_sim(opts: SimOptions, progress: Callable[[int, int], None] | None = None
             x_est = _estimate(v, res, opts)
         else:
             m = res.measurement
-            x_est = kf.step(res.on_times, mask, m.position, m.attitude, m.rate)
+            x_est = kf.step(res.on_times, mask, m.position, m.attitude, m.rate, m.gyro, m.fix)
         if progress:
             progress(k + 1, n)
     wall = time.perf_counter() - wall
+    Xe.append(np.asarray(x_est, float).copy())
     t, X = np.array(ts), np.array(X)
     s = summary(v, t, X, x_ref, plant.thrusters, opts.controller, list(opts.failed))
     s.update({"maneuver": opts.maneuver, "duration_s": opts.duration_s, "delay_periods": opts.delay_periods,
               "prediction": opts.prediction, "seed": opts.seed, "estimator": opts.estimator,
               "failure_time_s": opts.failure_time_s,
+              "noise": opts.noise, "truth_errors": opts.truth_errors,
+              "estimate_rms": estimate_rms(v.dof, t, X, np.array(Xe)),
               "wall_time_s": round(wall, 3),
               "real_time_factor": round(opts.duration_s / wall, 1) if wall > 0 else None})
     stats = getattr(ctrl, "stats", None)

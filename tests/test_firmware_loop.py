@@ -20,7 +20,6 @@ import time
 import tty
 from dataclasses import replace
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -176,9 +175,11 @@ def _line(msg) -> bytes:
 
 def _period_lines(codec, vehicle, k: int) -> bytes:
     from sim_plant.process import sensor_frames
+    from sim_plant.sensors import Measurement
 
-    meas = SimpleNamespace(seq=k, position=np.array([0.01 * k, 0.0]), attitude=np.array([0.0]),
-                           rate=np.array([0.0]))
+    n = vehicle.sensors.gyro_samples_per_period  # every gyro sample of the period, as the plant sends
+    meas = Measurement(float(k), k, np.array([0.01 * k, 0.0]), np.array([0.0]), np.array([0.0]),
+                       gyro=np.zeros((n, 1)))
     st = codec.encode("THR_STATUS", {"k16": (k - 1) % 65536, "open_mask": 0, "fault_mask": 1 << 4,
                                      "tank_pct": 100.0, "watchdog": 0}, k)
     return b"".join(_line(m) for m in [st, *sensor_frames(codec, vehicle, k, float(k), meas)])

@@ -23,7 +23,7 @@ SAMPLES = {
     "SENS_POS": {"seq": 7, "valid": 7, "r_x": -0.3, "r_y": 0.3, "r_z": 1.2345},
     "SENS_VEL": {"seq": 7, "valid": 3, "v_x": 0.01234, "v_y": -0.002, "v_z": 0.0},
     "SENS_ATT": {"seq": 7, "q1": 0.0, "q2": 0.0, "q3": 0.38268, "q4": 0.92388},
-    "SENS_RATE": {"seq": 7, "valid": 4, "w_x": 0.0, "w_y": -0.0123, "w_z": 0.5},
+    "SENS_RATE": {"seq": 7, "valid": 4, "sub": 19, "w_x": 0.0, "w_y": -0.0123, "w_z": 0.5},
     "THR_STATUS": {"k16": 65535, "open_mask": 0x101, "fault_mask": 0x100, "tank_pct": 97.5, "watchdog": 0},
     "PLANT_HEARTBEAT": {"seq": 1, "state": 1, "clock_mode": 0, "vehicle": 1, "watchdog": 0, "time_ms": 4_000_000},
     "FW_HEARTBEAT": {"seq": 2, "mode": 2, "k": 99, "rx_errors": 0},

@@ -70,11 +70,14 @@ class SatelliteConfig:
 
 @dataclass
 class Sample:
-    """One metrology sample from CAN: position [m], attitude (quaternion or [theta]), rate [rad/s]."""
+    """One period's metrology from CAN: global fix position [m], attitude (quaternion or [theta])
+    (``fix`` False: none this period), rate [rad/s] (the last gyro sample), gyro (N, 3 or 1) [rad/s]."""
 
     position: np.ndarray
     attitude: np.ndarray
     rate: np.ndarray
+    gyro: np.ndarray | None = None
+    fix: bool = True
 
 
 @dataclass
@@ -248,7 +251,8 @@ class SatelliteLoop:
         self._health_step(k, fault_bits, events)
         self._inbound(k, t, received, rejected, msgs, events)
         # 3. estimate, link
-        x = self.est.step(self.last_on, self.failed, sample.position, sample.attitude, sample.rate)
+        x = self.est.step(self.last_on, self.failed, sample.position, sample.attitude, sample.rate,
+                          sample.gyro, sample.fix)
         link = self.link_ok(t)
         if self._link_ok and not link:
             self.stats["link_lost_events"] += 1

@@ -88,26 +88,30 @@ class SatelliteProcess:
                 fault_bits = int(sig["fault_mask"])
             elif name == "PLANT_SYNC":
                 frames = {"sync": sig}
-            elif name.startswith("SENS_") and "sync" in frames:
-                frames[name] = sig
-                if name == "SENS_RATE":
+            elif name == "SENS_RATE" and "sync" in frames:
+                frames.setdefault("gyro", {})[int(sig["sub"])] = sig
+                if int(sig["sub"]) == self.v.sensors.gyro_samples_per_period - 1:
                     self._period(frames, fault_bits)
                     frames = {}
+            elif name.startswith("SENS_") and "sync" in frames:
+                frames[name] = sig
 
     def _period(self, fr: dict, fault_bits: int) -> None:
         v = self.v
         k, t = int(fr["sync"]["k"]), float(fr["sync"]["time_us"]) * 1e-6
         self.can.set_time(t)
-        p, a, r = fr.get("SENS_POS"), fr.get("SENS_ATT"), fr.get("SENS_RATE")
-        if p is None or a is None or r is None:
-            return
-        pos = np.array([p["r_x"], p["r_y"], p["r_z"]])
-        q = np.array([a["q1"], a["q2"], a["q3"], a["q4"]])
-        w = np.array([r["w_x"], r["w_y"], r["w_z"]])
+        p, a, g = fr.get("SENS_POS"), fr.get("SENS_ATT"), fr.get("gyro", {})
+        n = v.sensors.gyro_samples_per_period
+        if sorted(g) != list(range(n)):
+            return  # a gyro sample is missing: drop the period (as the C firmware)
+        fix = p is not None and a is not None
+        pos = np.array([p["r_x"], p["r_y"], p["r_z"]]) if fix else np.zeros(3)
+        q = np.array([a["q1"], a["q2"], a["q3"], a["q4"]]) if fix else np.zeros(4)
+        W = np.array([[g[j]["w_x"], g[j]["w_y"], g[j]["w_z"]] for j in range(n)])
         if v.dof == 6:
-            sample = Sample(pos, q, w)
+            sample = Sample(pos, q, W[-1], W, fix)
         else:
-            sample = Sample(pos[:2], np.array([2 * np.arctan2(q[2], q[3])]), w[2:3])
+            sample = Sample(pos[:2], np.array([2 * np.arctan2(q[2], q[3])]), W[-1, 2:3], W[:, 2:3], fix)
         good, bad = self.ep.poll_all(t)
         out = self.loop.step(k, t, sample, fault_bits, good, bad)
         for m in out.messages:

@@ -1,7 +1,7 @@
-"""State estimation from the CAN sensor frames.
+"""The satellite's state estimator: gyro samples and global fixes (CAN) -> full state estimate.
 
-Translation: one linear Kalman filter per inertial axis with state
-z = [r, v] (metrology measures r only; velocity is estimated).
+Translation: one linear Kalman filter per inertial axis with state z = [r, v]
+(the global fix measures r only; velocity is estimated).
 
     Prediction over one period T with the thrust the satellite commanded:
     thruster i fires for tau_i at the start of the period with inertial
@@ -9,14 +9,22 @@ z = [r, v] (metrology measures r only; velocity is estimated).
     failed thrusters excluded), then the body coasts:
         r+ = r + v T + sum_i a_i tau_i (T - tau_i / 2)
         v+ = v + sum_i a_i tau_i
-    i.e. z+ = F z + b with F = [[1, T], [0, 1]], and process noise of a white
-    acceleration of spectral density s_a:  Q = s_a [[T^3/3, T^2/2], [T^2/2, T]].
-    Update with y = r_meas:  H = [1, 0], R = sigma_r^2,
+    i.e. z+ = F z + b with F = [[1, T], [0, 1]]; process noise: a white acceleration of
+    spectral density s_a, Q = s_a [[T^3/3, T^2/2], [T^2/2, T]], plus the commanded impulse's
+    own uncertainty (thrust magnitude and direction spread s_t = sqrt(s_scale^2 + s_dir^2)
+    of the vehicle's [truth] class, not its draw): with g_i = F_peak / m tau_i and
+    h_i = g_i (T - tau_i / 2),  Q += s_t^2 sum_i [[h_i^2, h_i g_i], [h_i g_i, g_i^2]].
+    Update with y = r_meas (when the period has a fix):  H = [1, 0], R = sigma_r^2,
         K = P H^T / (H P H^T + R),  z = z + K (y - H z),  P = (I - K H) P.
 
-Attitude and rate: the metrology attitude (renormalised quaternion, or theta)
-and the gyro rate are used directly (mm / deg-level metrology, SPEC sect. 3);
-the C firmware ports the same structure.
+Rotation: satellite_fw.gnc.attitude_filter (6DOF MEKF with gyro bias, 3DOF planar KF),
+propagated through the period's gyro samples, updated with the fix.
+Rate output: the mean of the period's gyro samples taken after the last valve closed
+(torque-free coast, the rate is constant to first order), minus the bias estimate;
+all samples when nothing fired.
+
+Tuning is vehicle data: ``estimator_config(vehicle)`` (the C firmware's constants are
+generated from it). The C port (satellite_fw/src/estimator.c) mirrors this file.
 """
 
 from __future__ import annotations
@@ -25,19 +33,39 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from satellite_fw.gnc.attitude_filter import MEKF, PlanarAttitudeKF
 from sim_plant.dynamics import body_to_inertial
 from sim_plant.vehicle import Vehicle
 
 
 @dataclass(frozen=True)
 class EstimatorConfig:
-    """sigma_r : position noise 1-sigma [m] (floor 0.1 mm = CAN resolution).
-    accel_psd : white-acceleration spectral density [m^2/s^3]. v0_sigma : initial
-    velocity uncertainty [m/s]."""
+    """sigma_r : position fix 1-sigma [m] (floor 0.1 mm = CAN resolution). accel_psd :
+    white-acceleration spectral density [m^2/s^3]. v0_sigma : initial velocity 1-sigma [m/s].
+    thrust_sigma : relative 1-sigma of a commanded impulse. sigma_att : attitude fix 1-sigma [rad].
+    sigma_gyro : gyro white noise per sample [rad/s]. bias_walk : gyro bias random walk
+    [rad/s/sqrt(s)]. bias0_sigma : initial bias 1-sigma [rad/s]. n_gyro : gyro samples per period."""
 
-    sigma_r: float = 1e-3
+    sigma_r: float = 2e-3
     accel_psd: float = 1e-9
     v0_sigma: float = 0.01
+    thrust_sigma: float = 0.0
+    sigma_att: float = np.radians(1.0)
+    sigma_gyro: float = np.radians(0.1)
+    bias_walk: float = 1e-6
+    bias0_sigma: float = np.radians(0.05)
+    n_gyro: int = 1
+
+
+def estimator_config(v: Vehicle) -> EstimatorConfig:
+    """The filter's tuning from the vehicle's [sensors] and [truth] classes (floors keep the
+    filter well conditioned when the metrology is noise-free)."""
+    s, t = v.sensors, v.truth
+    return EstimatorConfig(
+        sigma_r=max(s.position_m, 1e-4), thrust_sigma=float(np.hypot(t.thrust_scale_sigma,
+                                                                     np.radians(t.direction_error_deg))),
+        sigma_att=np.radians(max(s.attitude_deg, 0.05)), sigma_gyro=np.radians(max(s.rate_deg_s, 1e-3)),
+        bias0_sigma=np.radians(max(s.gyro_bias_deg_s, 1e-3)), n_gyro=int(s.gyro_samples_per_period))
 
 
 class TranslationKF:
@@ -45,7 +73,7 @@ class TranslationKF:
 
     def __init__(self, vehicle: Vehicle, cfg: EstimatorConfig | None = None):
         self.v = vehicle
-        self.cfg = cfg or EstimatorConfig(sigma_r=max(vehicle.sensors.position_m, 1e-4))
+        self.cfg = cfg or estimator_config(vehicle)
         self.n = 3 if vehicle.dof == 6 else 2
         self.z = None  # (n, 2): [r, v] per axis
         T = vehicle.period
@@ -53,6 +81,7 @@ class TranslationKF:
         s = self.cfg.accel_psd
         self.Q = s * np.array([[T ** 3 / 3, T ** 2 / 2], [T ** 2 / 2, T]])
         self.P = None
+        self.last_innovation: tuple[np.ndarray, float] | None = None
 
     def predict(self, on_times: np.ndarray, att, failed: np.ndarray) -> None:
         if self.z is None:
@@ -63,7 +92,11 @@ class TranslationKF:
         dv = a @ tau
         dr = a @ (tau * (T - tau / 2))
         self.z = self.z @ self.F.T + np.stack([dr, dv], axis=1)
-        self.P = self.F @ self.P @ self.F.T + self.Q
+        g = v.peak_thrust / v.mass * tau
+        h = g * (T - tau / 2)
+        st2 = self.cfg.thrust_sigma ** 2
+        Qt = st2 * np.array([[h @ h, h @ g], [h @ g, g @ g]])
+        self.P = self.F @ self.P @ self.F.T + self.Q + Qt
 
     def update(self, r_meas: np.ndarray) -> None:
         r = np.asarray(r_meas, float)[: self.n]
@@ -74,17 +107,22 @@ class TranslationKF:
         R = self.cfg.sigma_r ** 2
         S = self.P[0, 0] + R
         K = self.P[:, 0] / S
-        self.z = self.z + np.outer(r - self.z[:, 0], K)
+        inn = r - self.z[:, 0]
+        self.z = self.z + np.outer(inn, K)
         self.P = (np.eye(2) - np.outer(K, [1.0, 0.0])) @ self.P
+        self.last_innovation = (inn, S)
 
 
 class Estimator:
-    """Full state estimate x (13 or 6) from position, attitude and rate samples."""
+    """Full state estimate x (13 or 6) from the period's gyro samples and global fix."""
 
     def __init__(self, vehicle: Vehicle, cfg: EstimatorConfig | None = None):
         self.v = vehicle
-        self.kf = TranslationKF(vehicle, cfg)
-        self.att = np.array([0, 0, 0, 1.0]) if vehicle.dof == 6 else np.zeros(1)
+        self.cfg = cfg or estimator_config(vehicle)
+        c = self.cfg
+        self.kf = TranslationKF(vehicle, c)
+        cls = MEKF if vehicle.dof == 6 else PlanarAttitudeKF
+        self.att_kf = cls(c.sigma_gyro, c.bias_walk, c.sigma_att, c.bias0_sigma)
         self.rate = np.zeros(3 if vehicle.dof == 6 else 1)
         self.samples = 0
 
@@ -92,20 +130,42 @@ class Estimator:
     def valid(self) -> bool:
         return self.samples > 0
 
-    def step(self, on_times_prev: np.ndarray | None, failed: np.ndarray, pos, att, rate) -> np.ndarray:
-        """One period: predict with last period's on-times, update with the new sample."""
-        if on_times_prev is not None:
-            self.kf.predict(on_times_prev, self.att if self.v.dof == 6 else self.att[0], failed)
-        self.kf.update(pos)
-        if self.v.dof == 6:
-            q = np.asarray(att, float)
-            n = np.linalg.norm(q)
-            if n > 0.5:
-                self.att = q / n
-            self.rate = np.asarray(rate, float)[:3]
+    @property
+    def att(self) -> np.ndarray:
+        a = self.att_kf
+        return a.q.copy() if self.v.dof == 6 else np.array([a.th])
+
+    def step(self, on_times_prev: np.ndarray | None, failed: np.ndarray, pos, att, rate,
+             gyro: np.ndarray | None = None, fix: bool = True) -> np.ndarray:
+        """One period: predict with last period's on-times, propagate the attitude through the
+        period's gyro samples ``gyro`` (N, 3 or 1) [rad/s] (None: ``rate`` as the one sample),
+        update with the fix (pos, att) when ``fix``. Returns x."""
+        v, a = self.v, self.att_kf
+        six = v.dof == 6
+        g = np.asarray(rate if gyro is None else gyro, float).reshape(-1, 3 if six else 1)
+        q_m = np.asarray(att, float)
+        if six and np.linalg.norm(q_m) <= 0.5:
+            fix = False  # an all-zero attitude frame is invalid
+        if not a.init:
+            self.kf.update(pos)
+            if six:
+                a.start(q_m if fix else np.array([0, 0, 0, 1.0]), g[-1])
+            else:
+                a.start(float(q_m[0]), float(g[-1, 0]))
         else:
-            self.att = np.asarray(att, float)[:1]
-            self.rate = np.asarray(rate, float)[:1]
+            if on_times_prev is not None:
+                self.kf.predict(on_times_prev, self.att if six else self.att[0], failed)
+            dt = v.period / g.shape[0]
+            for w in g:
+                a.propagate(w if six else w[0], dt)
+            if fix:
+                self.kf.update(pos)
+                a.update(q_m if six else q_m[0])
+        # rate: coast samples (after the last valve closed) minus the bias estimate
+        n = g.shape[0]
+        t_last = 0.0 if on_times_prev is None else float(np.max(np.where(failed, 0.0, on_times_prev), initial=0.0))
+        j0 = min(n - 1, max(0, int(np.ceil(t_last / (v.period / n) - 1e-9)) - 1))
+        self.rate = g[j0:].mean(axis=0) - (a.b if six else np.array([a.b]))
         self.samples += 1
         return self.x
 

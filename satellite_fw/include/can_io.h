@@ -2,9 +2,11 @@
  * @file can_io.h
  * @brief The TFR CAN frames (protocol/tfr.dbc, via the cantools-generated C) <-> firmware data.
  *
- * Receive: the plant sends per period THR_STATUS, PLANT_HEARTBEAT, PLANT_SYNC(k), then SENS_POS,
- * SENS_VEL, SENS_ATT, SENS_RATE; SENS_RATE after a PLANT_SYNC completes the period's sample (as the
- * Python twin: sensor frames before any sync are ignored; a period without POS/ATT/RATE is dropped).
+ * Receive: the plant sends per period THR_STATUS, PLANT_HEARTBEAT, PLANT_SYNC(k), then the global fix
+ * when the period has one (SENS_POS, SENS_VEL, SENS_ATT) and the gyro samples SENS_RATE sub = 0..N-1;
+ * the SENS_RATE with sub = n_gyro - 1 after a PLANT_SYNC completes the period (as the Python twin:
+ * sensor frames before any sync are ignored; a period missing a gyro sample is dropped and counted;
+ * a period without POS and ATT has no fix).
  * Frames that are extended, remote, of unknown id or of the wrong length are rejected and counted.
  * Transmit: THR_CMD_1..n (on-times [s] -> 0.1 ms units, rounded as cantools does) and FW_HEARTBEAT.
  * Pure, fixed memory.
@@ -23,7 +25,10 @@ struct can_period {
     int64_t k;
     double t;            /**< [s sim] = PLANT_SYNC.time_us * 1e-6 */
     bool have_pos, have_att, have_rate;
-    double pos[3], q[4], w[3];
+    double pos[3], q[4], w[3];   /**< fix position, attitude; w = the last gyro sample */
+    uint32_t gyro_seen;          /**< bit j: SENS_RATE sub = j arrived */
+    double gyro[TFR_MAX_GYRO][3];
+    int n_gyro;
 };
 
 struct can_rx {
@@ -33,6 +38,7 @@ struct can_rx {
     uint32_t frames;         /**< frames decoded */
     uint32_t rx_errors;      /**< frames rejected */
     uint32_t incomplete;     /**< periods dropped for a missing sensor frame */
+    int n_gyro;              /**< gyro samples per period (vehicle n_gyro); <= 0 counts as 1 */
 };
 
 void can_rx_init(struct can_rx *s);

@@ -42,6 +42,12 @@ struct tfr_vehicle {
     double est_v0_sigma_m_s;     /**< initial velocity uncertainty */
     double mix[TFR_MAX_PAIRS][6];/**< mixing matrix pinv([D; L]) (n_pairs x wrench rows), allocation.py */
     double tuned_weights[6];     /**< thesis 6.1.2 allocation weights per wrench row (registry.tuned_weights) */
+    double est_thrust_sigma;     /**< relative 1-sigma of a commanded impulse */
+    double est_sigma_att_rad;    /**< attitude fix 1-sigma [rad] */
+    double est_sigma_gyro_rad_s; /**< gyro white noise per sample [rad/s] */
+    double est_bias_walk;        /**< gyro bias random walk [rad/s/sqrt(s)] */
+    double est_bias0_sigma_rad_s;/**< initial gyro bias 1-sigma [rad/s] */
+    int n_gyro;                  /**< gyro samples (SENS_RATE frames) per period */
 };
 
 extern const struct tfr_vehicle tfr_vehicles[];

@@ -69,15 +69,20 @@ int can_rx_push(struct can_rx *s, const struct tfr_can_frame *f, struct can_peri
         struct tfr_can_sens_rate_t m;
         if (tfr_can_sens_rate_unpack(&m, f->data, f->dlc) != 0) return reject(s);
         if (!s->synced) break;
-        s->p.w[0] = tfr_can_sens_rate_w_x_decode(m.w_x);
-        s->p.w[1] = tfr_can_sens_rate_w_y_decode(m.w_y);
-        s->p.w[2] = tfr_can_sens_rate_w_z_decode(m.w_z);
+        int n = s->n_gyro > 0 ? s->n_gyro : 1, j = m.sub;
+        if (j >= n || j >= TFR_MAX_GYRO) return reject(s);
+        s->p.gyro[j][0] = s->p.w[0] = tfr_can_sens_rate_w_x_decode(m.w_x);
+        s->p.gyro[j][1] = s->p.w[1] = tfr_can_sens_rate_w_y_decode(m.w_y);
+        s->p.gyro[j][2] = s->p.w[2] = tfr_can_sens_rate_w_z_decode(m.w_z);
+        s->p.gyro_seen |= 1u << j;
+        if (j != n - 1) break;
         s->p.have_rate = true;
         s->synced = false;
-        if (!(s->p.have_pos && s->p.have_att)) {
+        if (s->p.gyro_seen != (n == 32 ? 0xFFFFFFFFu : (1u << n) - 1u)) {
             s->incomplete++;
             break;
         }
+        s->p.n_gyro = n;
         *out = s->p;
         s->frames++;
         return 1;
@@ -92,15 +97,19 @@ int can_rx_push(struct can_rx *s, const struct tfr_can_frame *f, struct can_peri
 void can_period_sample(const struct tfr_vehicle *v, const struct can_period *p, struct est_sample *s)
 {
     memset(s, 0, sizeof *s);
+    s->no_fix = !(p->have_pos && p->have_att);
+    s->n_gyro = p->n_gyro;
     if (v->dof == 6) {
         memcpy(s->pos, p->pos, sizeof s->pos);
         memcpy(s->att, p->q, sizeof s->att);
         memcpy(s->rate, p->w, sizeof s->rate);
+        memcpy(s->gyro, p->gyro, sizeof s->gyro);
     } else {
         s->pos[0] = p->pos[0];
         s->pos[1] = p->pos[1];
         s->att[0] = 2.0 * atan2(p->q[2], p->q[3]);
         s->rate[0] = p->w[2];
+        for (int j = 0; j < p->n_gyro && j < TFR_MAX_GYRO; j++) s->gyro[j][0] = p->gyro[j][2];
     }
 }
 

@@ -408,6 +408,7 @@ int main(int argc, char **argv)
     mav_link_init(&a->ml, key, SAT_LINK_ID, SAT_SYSID, SAT_COMPID);
     memset(key, 0, sizeof key);
     can_rx_init(&a->crx);
+    a->crx.n_gyro = a->v->n_gyro; /* SENS_RATE frames per period (vehicle TOML) */
     struct sigaction sa = {0};
     sa.sa_handler = on_signal;
     sigaction(SIGTERM, &sa, NULL);

@@ -1,4 +1,5 @@
-/* Kalman filter against a step computed by hand (estimator.h equations, 3DOF numbers). */
+/* Kalman filters against a step computed by hand (estimator.h equations, 3DOF numbers); the full
+ * 6DOF/3DOF agreement with the Python reference is tests/test_estimator_filters.py (build/est_replay). */
 #include "estimator.h"
 #include "fakes.h"
 
@@ -22,8 +23,10 @@ static void test_first_sample_then_one_hand_computed_step(void **state)
     double on[6] = {0.1, 0, 0, 0, 0, 0};
     double a = 0.1 / 12.4, c = cos(0.3), sn = sin(0.3);
     double dv = a * 0.1, dr = a * 0.1 * 0.95;
-    /* P- = F P F^T + Q, Q = 1e-9 [[1/3, 1/2], [1/2, 1]] */
-    double P00 = 4e-6 + 1e-4 + 1e-9 / 3, P10 = 1e-4 + 0.5e-9;
+    /* P- = F P F^T + Q + Qt, Q = 1e-9 [[1/3, 1/2], [1/2, 1]], Qt = s_t^2 [[h^2, h g], [h g, g^2]],
+     * g = F / m tau, h = g (T - tau / 2) */
+    double st2 = v->est_thrust_sigma * v->est_thrust_sigma, g1 = a * 0.1, h1 = g1 * 0.95;
+    double P00 = 4e-6 + 1e-4 + 1e-9 / 3 + st2 * h1 * h1, P10 = 1e-4 + 0.5e-9 + st2 * h1 * g1;
     double K0 = P00 / (P00 + 4e-6), K1 = P10 / (P00 + 4e-6);
     struct est_sample s2 = fake_sample_3dof(0.101, 0.2005, 0.31);
     estimator_step(&e, on, 0, &s2, x);
@@ -32,7 +35,12 @@ static void test_first_sample_then_one_hand_computed_step(void **state)
     assert_float_equal(x[1], ry + K0 * (0.2005 - ry), 1e-12);
     assert_float_equal(x[2], dv * c + K1 * (0.101 - rx), 1e-12);
     assert_float_equal(x[3], dv * sn + K1 * (0.2005 - ry), 1e-12);
-    assert_float_equal(x[4], 0.31, 0.0);
+    /* planar attitude filter: one gyro sample 0 over dt = T = 1 s, then the fix 0.31:
+     * Pa00- = s_att^2 + dt^2 s_b0^2 + (s_w dt)^2, K = Pa00- / (Pa00- + s_att^2), theta = 0.3 + K 0.01 */
+    double ra = v->est_sigma_att_rad * v->est_sigma_att_rad, pa = ra + v->est_bias0_sigma_rad_s *
+        v->est_bias0_sigma_rad_s + v->est_sigma_gyro_rad_s * v->est_sigma_gyro_rad_s;
+    assert_float_equal(x[4], 0.3 + pa / (pa + ra) * 0.01, 1e-12);
+    assert_float_equal(e.att_y[0], 0.01, 1e-12); /* the innovation is kept */
     assert_float_equal(e.P[0][0], (1 - K0) * P00, 1e-15);
     /* a failed thruster's on-time is ignored by the prediction */
     struct estimator e2;
@@ -52,11 +60,15 @@ static void test_6dof_quaternion_renormalised_or_kept(void **state)
     struct est_sample s = {.pos = {-0.3, -0.3, -0.3}, .att = {0, 0, 0, 2.0}, .rate = {0.01, 0.02, 0.03}};
     estimator_step(&e, NULL, 0, &s, x);
     assert_float_equal(x[9], 1.0, 1e-15); /* renormalised */
-    assert_float_equal(x[12], 0.03, 0.0);
+    assert_float_equal(x[12], 0.03, 0.0);  /* first period: the sample, bias estimate 0 */
     struct est_sample bad = s;
-    memset(bad.att, 0, sizeof bad.att); /* all-zero attitude: invalid, keep the last one */
+    memset(bad.att, 0, sizeof bad.att); /* all-zero attitude: invalid, no update (propagation only) */
+    memset(bad.rate, 0, sizeof bad.rate);
     estimator_step(&e, NULL, 0, &bad, x);
-    assert_float_equal(x[9], 1.0, 0.0);
+    /* trapezoid of w_prev = (0.01, 0.02, 0.03) and 0 over 1 s: rotation by (0.005, 0.01, 0.015) rad */
+    double ang = sqrt(0.005 * 0.005 + 0.01 * 0.01 + 0.015 * 0.015);
+    assert_float_equal(x[9], cos(ang / 2), 1e-15);
+    assert_float_equal(x[8], sin(ang / 2) / ang * 0.015, 1e-15);
 }
 
 int main(void)

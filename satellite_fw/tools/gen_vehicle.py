@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from satellite_fw.gnc.allocation import PINV_RCOND, MixingAllocator  # noqa: E402
-from satellite_fw.gnc.estimator import EstimatorConfig  # noqa: E402
+from satellite_fw.gnc.estimator import estimator_config  # noqa: E402
 from satellite_fw.gnc.pd import PDGains  # noqa: E402
 from satellite_fw.gnc.piecewise import LegTolerances, PiecewiseController  # noqa: E402
 from satellite_fw.gnc.registry import tuned_weights  # noqa: E402
@@ -43,7 +43,7 @@ def _row(vals, n: int = 3) -> str:
 
 def vehicle_c(name: str) -> str:
     v = load_vehicle(name)
-    est = EstimatorConfig(sigma_r=max(v.sensors.position_m, 1e-4))
+    est = estimator_config(v)
     n = v.n_thrusters
     if n > MAX_THRUSTERS:
         raise SystemExit(f"gen_vehicle: {v.source} has {n} thrusters, the firmware holds {MAX_THRUSTERS}")
@@ -66,7 +66,10 @@ def vehicle_c(name: str) -> str:
         {torq}}},
         .pair_pos = {{{pos}}}, .pair_neg = {{{neg}}},
         .est_sigma_r_m = {_f(est.sigma_r)}, .est_accel_psd = {_f(est.accel_psd)},
-        .est_v0_sigma_m_s = {_f(est.v0_sigma)},
+        .est_v0_sigma_m_s = {_f(est.v0_sigma)}, .est_thrust_sigma = {_f(est.thrust_sigma)},
+        .est_sigma_att_rad = {_f(est.sigma_att)}, .est_sigma_gyro_rad_s = {_f(est.sigma_gyro)},
+        .est_bias_walk = {_f(est.bias_walk)}, .est_bias0_sigma_rad_s = {_f(est.bias0_sigma)},
+        .n_gyro = {est.n_gyro},
         .mix = {{
         {mix_rows}}},
         .tuned_weights = {_row(tuned_weights(v), 6)},
