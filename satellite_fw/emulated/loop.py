@@ -217,8 +217,11 @@ class SatelliteLoop:
         v = self.v
         if not np.all(np.isfinite(x[: v.nx])):
             return np.zeros(v.n_thrusters)  # an unusable estimate: valves stay closed
-        forces = np.asarray(self.cmds.ctrl.step(k, t, x), float)
-        self.stats["failed_commanded"] += int(np.any(forces[self.failed] > 0.0))
+        ctrl = self.cmds.ctrl
+        forces = np.asarray(ctrl.step(k, t, x), float)
+        # Raw: the allocator's own output before any masking (its mask or the loop's).
+        raw = (ctrl.pd if hasattr(ctrl, "pd") else ctrl).last.raw
+        self.stats["failed_commanded"] += int(np.any(raw[self.failed] > 0.0) or np.any(forces[self.failed] > 0.0))
         return v.on_times(np.where(self.failed, 0.0, forces))
 
     def _this_period(self, k: int, t: float, x: np.ndarray, events: list) -> tuple[np.ndarray, SatMode]:

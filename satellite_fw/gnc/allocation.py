@@ -40,11 +40,14 @@ PINV_RCOND = 1e-10
 @dataclass(frozen=True)
 class Allocation:
     """forces : per-thruster [N] in [0, u_max]; achieved : B_t @ forces, the allocated
-    wrench [N, N m]; iterations : passes (pinv) or active-set iterations (0 for mix)."""
+    wrench [N, N m]; iterations : passes (pinv) or active-set iterations (0 for mix).
+    raw : the method's forces clipped to [0, u_max] BEFORE the failure mask zeroes its
+    thrusters (what the method itself commands a failed thruster; the mixing matrix does)."""
 
     forces: np.ndarray
     achieved: np.ndarray
     iterations: int = 0
+    raw: np.ndarray | None = None
 
 
 class Allocator:
@@ -73,8 +76,9 @@ class Allocator:
             raise ValueError(f"wrench must be {self.Bt.shape[0]} finite values, got {w}")
         u, iters = self._solve(w)
         u = np.clip(u, 0.0, self.umax)
+        raw = u.copy()
         u[self.mask] = 0.0
-        return Allocation(u, self.Bt @ u, iters)
+        return Allocation(u, self.Bt @ u, iters, raw)
 
     def _solve(self, w: np.ndarray) -> tuple[np.ndarray, int]:  # pragma: no cover - interface
         raise NotImplementedError

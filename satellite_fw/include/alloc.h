@@ -46,6 +46,7 @@ struct alloc {
     double A[BLS_MAX_ROWS * BLS_MAX_COLS];  /**< W^(1/2) B_t, row-major (active set) */
     double hi[BLS_MAX_COLS];
     int last_iterations;                    /**< passes (pinv), active-set iterations, 0 (mix) */
+    double last_raw[BLS_MAX_COLS];          /**< last forces clipped to [0, u_max] BEFORE the mask [N] */
     int last_status;                        /**< bls_solve result of the last active-set call */
 };
 

@@ -115,8 +115,8 @@ struct loop_cfg {
 struct loop_stats {
     uint32_t requests, safe_periods, mpc_periods, idle_periods, safe_entries, link_lost_events;
     uint32_t local_periods, commands, commands_refused;
-    uint32_t failed_commanded;   /**< periods in which the on-board controller's RAW force on a known-failed
-                                      thruster was > 0 (before the loop's masking) */
+    uint32_t failed_commanded;   /**< periods in which the on-board allocator's RAW output (before its own and
+                                      the loop's masking) on a known-failed thruster was > 0 */
 };
 
 struct loop {

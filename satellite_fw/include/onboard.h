@@ -47,6 +47,8 @@ int onboard_init(struct onboard *o, const struct tfr_vehicle *v, int kind, uint1
                  const double *x_goal);
 /** Forces f[n_thrusters] [N] in [0, u_max] (0 for masked thrusters) for period k, time t, estimate x. */
 int onboard_step(struct onboard *o, int64_t k, double t, const double *x, double *f);
+/** The allocator's last forces before masking [N] (alloc.h last_raw). */
+const double *onboard_raw(const struct onboard *o);
 /** Current leg index of the piecewise planner; -1 for the PD controllers. */
 int onboard_leg(const struct onboard *o);
 /** sizeof(struct onboard), for the ctypes conformance test. */

@@ -170,6 +170,7 @@ int alloc_solve(struct alloc *a, const double *w, double *f)
     for (int i = 0; i < n; i++) {
         if (f[i] < 0.0) f[i] = 0.0;
         if (f[i] > a->umax) f[i] = a->umax;
+        a->last_raw[i] = f[i];
         if (a->mask >> i & 1u) f[i] = 0.0;
     }
     return 0;

@@ -221,9 +221,10 @@ static void onboard_on_times(struct loop *l, const struct loop_in *in, const dou
     for (int i = 0; i < v->n_thrusters; i++) on[i] = 0.0;
     for (int i = 0; i < v->state_len; i++)
         if (!isfinite(x[i])) return; /* an unusable estimate: valves stay closed */
-    onboard_step(&l->cmd.ob, in->k, in->t, x, f);
+    int rc = onboard_step(&l->cmd.ob, in->k, in->t, x, f);
+    const double *raw = onboard_raw(&l->cmd.ob); /* the allocator's own output before any masking */
     bool raw_failed = false;
-    for (int i = 0; i < v->n_thrusters; i++) raw_failed |= (l->failed >> i & 1u) && f[i] > 0.0;
+    for (int i = 0; i < v->n_thrusters; i++) raw_failed |= (l->failed >> i & 1u) && ((rc == 0 && raw[i] > 0.0) || f[i] > 0.0);
     l->stats.failed_commanded += raw_failed;
     ontime_from_forces(v, f, l->failed, on);
 }

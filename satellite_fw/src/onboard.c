@@ -13,6 +13,11 @@ const char *onboard_name(int kind) { return kind >= 0 && kind < ONBOARD_N_KINDS 
 
 size_t onboard_sizeof(void) { return sizeof(struct onboard); }
 
+const double *onboard_raw(const struct onboard *o)
+{
+    return o->kind == ONBOARD_PIECEWISE ? o->pw.alloc.last_raw : o->alloc.last_raw;
+}
+
 int onboard_leg(const struct onboard *o) { return o->kind == ONBOARD_PIECEWISE ? o->pw.leg : -1; }
 
 int onboard_init(struct onboard *o, const struct tfr_vehicle *v, int kind, uint16_t mask, const double *x0,

@@ -1,0 +1,61 @@
+"""The thesis's hardware experiments in the HIL loop (issue 14): the on-board controllers fly on the
+satellite (the C firmware and its Python twin), the ground commands them over signed MAVLink.
+
+Expected values and their sources: the offline loop `tfr-hil sim` with the same controller (the same
+Python flight software on the truth state; completion within 10 %, thesis hardware 90 s / 2.5 %, Table 6.3);
+thesis Figs 6-11 / 6-12 (3DOF PD + mixing matrix completes without a failure, not with thruster 5 failed);
+the twin flown in the same test (lockstep runs are deterministic: truth bit-identical). Noise-free
+(the scenario default at the time of writing). tests/conftest.py checks no child survives.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from testbed.hil import scenario as scn
+from testbed.hil.orchestrator import FIRMWARE_BIN, run_hil
+from testbed.sim import SimOptions, run_sim
+
+pytestmark = pytest.mark.skipif(not os.access(FIRMWARE_BIN, os.X_OK),
+                                reason="C firmware not built: make -C satellite_fw")
+
+
+def _sc(**kw):
+    sat = kw.pop("satellite", "firmware")
+    sc = scn.with_overrides(scn.load(None), **kw)
+    return replace(sc, satellite=replace(sc.satellite, kind=sat))
+
+
+def test_piecewise_flies_on_board_as_offline_never_commanding_the_failed_thruster(tmp_path):
+    sc = _sc(controller="piecewise", failed=(9,), duration_s=300.0)
+    fw = run_hil(sc, tmp_path / "fw")
+    em = run_hil(replace(sc, satellite=replace(sc.satellite, kind="emulated")), tmp_path / "em")
+    ref = run_sim(SimOptions(controller="piecewise", failed=(9,), duration_s=300.0)).summary
+    assert ref["completed"] and fw["completed"], (ref, fw)
+    assert abs(fw["completion_time_s"] - ref["completion_time_s"]) <= 0.10 * ref["completion_time_s"]
+    # never commanded: the allocator's raw output before any masking, and the on-times on the CAN wire
+    assert fw["failed_thruster_commands"] == {"controller_raw_periods": 0, "wire_on_time_s": 0.0}
+    sat = json.loads((tmp_path / "fw" / "satellite.json").read_text())
+    assert sat["stats"]["local_periods"] >= 290 and sat["stats"]["commands_refused"] == 0
+    assert sat["firmware"]["compute_us"]["controller"] == "piecewise"
+    Xf, Xe = (np.load(tmp_path / d / "truth.npz")["X"] for d in ("fw", "em"))
+    assert em["completed"] and np.array_equal(Xf, Xe)  # lockstep: twin and firmware bit for bit
+    assert (tmp_path / "fw" / "thrusters.png").stat().st_size > 0  # the Fig. 6-9 raster of the run
+
+
+def test_3dof_pd_mix_completes_without_failure_and_not_with_thruster_5(tmp_path):
+    ok = run_hil(_sc(vehicle="3dof", controller="pd-mix", failed=()), tmp_path / "none")
+    em = run_hil(_sc(vehicle="3dof", controller="pd-mix", failed=(), satellite="emulated"), tmp_path / "none_em")
+    bad = run_hil(_sc(vehicle="3dof", controller="pd-mix", failed=(5,)), tmp_path / "thr5")
+    assert ok["completed"] and em["completed"] and not bad["completed"], (ok, bad)  # thesis Figs 6-11, 6-12
+    assert ok["controller"] == "pd-mix" and ok["satellite"] == "firmware"
+    X = [np.load(tmp_path / d / "truth.npz")["X"] for d in ("none", "none_em")]
+    assert np.array_equal(X[0], X[1])
+    # the mixing matrix is failure-unaware: its raw output does ask for thruster 5; the wire never carries it
+    assert bad["failed_thruster_commands"]["controller_raw_periods"] > 0
+    assert bad["failed_thruster_commands"]["wire_on_time_s"] == 0.0
