@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
-from protocol.messages import Controller, controller_name
 from satellite_fw.gnc.allocation import (
     TUNED_WEIGHTS_6DOF,
     ActiveSetAllocator,
@@ -58,8 +57,19 @@ def piecewise(vehicle, mask, x_ref, opts):
     return PiecewiseController(vehicle, mask, x0, goal if x_ref is None else x_ref)
 
 
-#: Dialect numbers of the controllers by CLI name (TFR_CONTROLLER in protocol/tfr.xml; 0 = the ground MPC).
-ONBOARD: dict[str, int] = {controller_name(c): int(c) for c in Controller}
+def __getattr__(name: str):
+    """``ONBOARD``: dialect numbers of the controllers by CLI name (TFR_CONTROLLER in
+    protocol/tfr.xml; 0 = the ground MPC). Built on first use: it needs the generated MAVLink
+    bindings (protocol.messages, ~0.45 s to import), which the offline ``tfr-hil sim``
+    (that imports this module for the factories) never uses."""
+    if name == "ONBOARD":
+        from protocol.messages import Controller, controller_name
+
+        value = globals()["ONBOARD"] = {controller_name(c): int(c) for c in Controller}
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 _FACTORIES = {"pd-mix": pd_mix, "pd-pinv": pd_pinv, "pd-active-set": pd_active_set,
               "pd-active-set-weighted": pd_active_set_weighted}
 
