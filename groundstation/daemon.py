@@ -450,8 +450,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mpc", default="{}", help="JSON overrides of MPCProblem.thesis (Q, R, horizon ...)")
     p.add_argument("--mpc-variant", choices=["tuned", "thesis"], default="tuned")
     p.add_argument("--port", type=int, default=0, help="local UDP port (keep it across restarts)")
-    p.add_argument("--mav-peer", type=int, required=True, help="UDP port to send to (relay side B)")
-    p.add_argument("--key", type=Path, required=True, help="signing key file")
+    p.add_argument("--mav-peer", type=int, default=None, help="UDP port on 127.0.0.1 to send to (relay side B)")
+    p.add_argument("--mav", default=None, metavar="CONN",
+                   help="MAVLink endpoint as a connection string instead of --port/--mav-peer: udpin:HOST:PORT, "
+                        "udpout:HOST:PORT, tcpin:HOST:PORT, tcp:HOST:PORT, serial:DEVICE:BAUD")
+    p.add_argument("--key", type=Path, default=None, help="signing key file (64 hex characters, mode 0600)")
+    p.add_argument("--passphrase-file", type=Path, default=None,
+                   help="instead of --key: a file (mode 0600) with a passphrase; key = SHA-256 (as MAVProxy)")
+    p.add_argument("--signing-epoch", type=float, default=None,
+                   help="Unix time [s] of sim t = 0 for signing timestamps (default: the MAVLink epoch 2015-01-01)")
     p.add_argument("--zenoh-connect", action="append", default=[])
     p.add_argument("--zenoh-listen", action="append", default=[])
     p.add_argument("--trigger", choices=["relay", "clock"], default="relay",
@@ -464,7 +471,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run_from_args(a) -> int:
     from protocol.bus import KEY_ALIVE, open_zenoh
     from protocol.logs import TlogWriter
-    from protocol.mavlink import MavlinkEndpoint, SigningConfig, load_key_file
+    from protocol.mavlink import MAVLINK_EPOCH_UNIX_S, MavlinkEndpoint, SigningConfig, load_signing_key
     from sim_plant.maneuvers import maneuver
 
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
@@ -478,9 +485,13 @@ def run_from_args(a) -> int:
     if a.state and a.state.exists():
         gs.restore(json.loads(a.state.read_text()))
         print(f"groundstation: resumed after request k={gs.last_request_k}", file=sys.stderr)
+    if (a.mav is None) == (a.mav_peer is None):
+        raise ValueError("give exactly one of --mav CONN or --mav-peer PORT")
+    signing = SigningConfig(load_signing_key(a.key, a.passphrase_file), link_id=2,
+                            epoch_s=MAVLINK_EPOCH_UNIX_S if a.signing_epoch is None else a.signing_epoch)
     tlog = TlogWriter(a.out / "ground.tlog") if a.out else None
-    ep = MavlinkEndpoint(GS_SYSID, GS_COMPID, SigningConfig(load_key_file(a.key), link_id=2), port=a.port,
-                         peer=("127.0.0.1", a.mav_peer), tlog=tlog)
+    ep = MavlinkEndpoint(GS_SYSID, GS_COMPID, signing, port=a.port,
+                         peer=None if a.mav else ("127.0.0.1", a.mav_peer), tlog=tlog, conn=a.mav)
     z = open_zenoh(a.zenoh_connect, a.zenoh_listen)
     x_start = maneuver(v.dof)[0] if a.start is None else rest_state(v.dof, a.start)
     proc = DaemonProcess(gs, ep, z, a.state, a.trigger, v.period, a.controller, x_start)
@@ -489,7 +500,8 @@ def run_from_args(a) -> int:
         proc.subscribe()
         token = z.liveliness().declare_token(KEY_ALIVE.format(who="ground"))
         if a.ready_file:
-            a.ready_file.write_text(json.dumps({"port": ep.address[1], "pid": os.getpid()}))
+            port = ep.address[1] if hasattr(ep.transport, "address") else None
+            a.ready_file.write_text(json.dumps({"port": port, "pid": os.getpid()}))
         proc.run()
     finally:
         if token is not None:

@@ -1,4 +1,4 @@
-"""MAVLink 2 over UDP on 127.0.0.1: dialect loading, signing, a counting frame parser, the endpoint.
+"""MAVLink 2 (UDP, or any connection string: protocol.connection): dialect, signing, a counting parser, the endpoint.
 
 Frame layout (MAVLink 2, all little-endian)::
 
@@ -127,9 +127,47 @@ def load_key_file(path: str | os.PathLike[str]) -> bytes:
     return key
 
 
+PASSPHRASE_RULE = "printable ASCII without spaces, 1..64 characters (MAVProxy takes one word)"
+
+
 def key_from_passphrase(passphrase: str) -> bytes:
-    """32-byte key as sha256(passphrase), the convention of MAVProxy / Mission Planner."""
-    return hashlib.sha256(passphrase.encode()).digest()
+    """32-byte key = SHA-256 of the ASCII passphrase, exactly as MAVProxy's ``signing key``
+    (``hashlib.sha256(passphrase.encode('ascii'))``) and ArduPilot's tools derive it.
+
+    Raises KeyFileError unless the passphrase is printable ASCII without whitespace
+    (MAVProxy reads it as one command word and encodes it as ASCII).
+    """
+    if not (1 <= len(passphrase) <= 64 and all(33 <= ord(c) <= 126 for c in passphrase)):
+        raise KeyFileError(f"signing passphrase must be {PASSPHRASE_RULE}")
+    return hashlib.sha256(passphrase.encode("ascii")).digest()
+
+
+def load_passphrase_file(path: str | os.PathLike[str]) -> bytes:
+    """Key from a file holding one passphrase line (mode 0600): sha256 of the passphrase."""
+    p = Path(path)
+    try:
+        st = p.stat()
+        text = p.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise KeyFileError(f"cannot read signing passphrase file {p}: {e}") from e
+    if st.st_mode & 0o077:
+        raise KeyFileError(f"signing passphrase file {p} is accessible by group/others "
+                           f"(mode {st.st_mode & 0o777:o}); chmod 600")
+    lines = text.splitlines()
+    if len(lines) != 1:
+        raise KeyFileError(f"signing passphrase file {p} must hold exactly one line, got {len(lines)}")
+    try:
+        return key_from_passphrase(lines[0])
+    except KeyFileError as e:
+        raise KeyFileError(f"{p}: {e}") from None
+
+
+def load_signing_key(key_file: str | os.PathLike[str] | None, passphrase_file: str | os.PathLike[str] | None
+                     ) -> bytes:
+    """The link key from exactly one of a key file (64 hex, the default) or a passphrase file."""
+    if (key_file is None) == (passphrase_file is None):
+        raise KeyFileError("give exactly one of --key FILE (64 hex characters) or --passphrase-file FILE")
+    return load_key_file(key_file) if key_file is not None else load_passphrase_file(passphrase_file)
 
 
 @dataclass
@@ -338,7 +376,7 @@ class FrameEncoder:
 
 
 class MavlinkEndpoint:
-    """A MAVLink 2 endpoint over UDP on 127.0.0.1 (one frame per datagram).
+    """A MAVLink 2 endpoint: UDP on 127.0.0.1 by default, or any connection string.
 
     Parameters
     ----------
@@ -348,25 +386,50 @@ class MavlinkEndpoint:
     peer : (host, port) to send to; if None, replies go to the sender of the last accepted frame.
     tlog : optional :class:`protocol.logs.TlogWriter`; every frame sent, and every
         received frame with a valid CRC, is appended (sim-time stamped).
+    conn : a connection string (``protocol.connection``: udpin:, udpout:, tcpin:, tcp:,
+        serial:); when given, ``port`` and ``peer`` are not used.
     """
 
     def __init__(self, sysid: int, compid: int, signing: SigningConfig | None, port: int = 0,
-                 peer: tuple[str, int] | None = None, tlog: Any = None) -> None:
+                 peer: tuple[str, int] | None = None, tlog: Any = None, conn: str | None = None) -> None:
+        from protocol.connection import ConnSpec, UdpTransport, open_transport
+
         self.mod = dialect()
         self.parser = FrameParser(signing)
         self.encoder = FrameEncoder(sysid, compid, signing, self.parser)
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind((LOCALHOST, port))
-        self.sock.setblocking(False)
-        self.peer = peer
+        if conn is not None:
+            self.transport = open_transport(conn)
+        else:
+            spec = ConnSpec("udpin", LOCALHOST, port)
+            self.transport = UdpTransport(spec, bind=(LOCALHOST, port), peer=peer)
+            self.transport.learn_peer = False  # a learned peer is set from accepted frames below
         self.tlog = tlog
-        self.sent = 0
-        self.send_errors = 0
         self.t_sim = 0.0
 
     @property
+    def sock(self) -> socket.socket:
+        """The UDP socket (UDP transports only)."""
+        return self.transport.sock
+
+    @property
+    def peer(self) -> tuple[str, int] | None:
+        return getattr(self.transport, "peer", None)
+
+    @peer.setter
+    def peer(self, addr: tuple[str, int] | None) -> None:
+        self.transport.peer = addr
+
+    @property
+    def sent(self) -> int:
+        return self.transport.sent
+
+    @property
+    def send_errors(self) -> int:
+        return self.transport.send_errors
+
+    @property
     def address(self) -> tuple[str, int]:
-        return self.sock.getsockname()
+        return self.transport.address
 
     @property
     def counters(self) -> ParserCounters:
@@ -374,15 +437,11 @@ class MavlinkEndpoint:
 
     def send(self, msg: Any, t_sim: float) -> bytes:
         """Encode, sign and send ``msg`` at sim time ``t_sim`` [s] to the peer; return the frame."""
-        if self.peer is None:
+        if not self.transport.stream and self.peer is None and not getattr(self.transport, "learn_peer", False):
             raise RuntimeError("no peer address yet: pass peer= or receive a frame first")
         self.t_sim = t_sim
         frame = self.encoder.encode(msg, t_sim)
-        try:
-            self.sock.sendto(frame, self.peer)
-            self.sent += 1
-        except (BlockingIOError, ConnectionRefusedError):
-            self.send_errors += 1  # dropped like a radio would; never blocks the loop
+        self.transport.send(frame)  # dropped and counted if it cannot go now, like a radio; never blocks
         if self.tlog is not None:
             self.tlog.write(frame, t_sim)
         return frame
@@ -401,13 +460,9 @@ class MavlinkEndpoint:
         t = self.t_sim if t_sim is None else t_sim
         good_all: list[Received] = []
         bad_all: list = []
-        for _ in range(max_datagrams):
-            try:
-                data, addr = self.sock.recvfrom(65535)
-            except (BlockingIOError, ConnectionRefusedError):
-                break
+        for data, addr in self.transport.recv()[:max_datagrams]:
             good, bad = self.parser.parse(data)
-            if good and self.peer is None:
+            if good and addr is not None and self.peer is None:
                 self.peer = addr
             if self.tlog is not None:
                 for r in good:
@@ -420,7 +475,7 @@ class MavlinkEndpoint:
         return good_all, bad_all
 
     def close(self) -> None:
-        self.sock.close()
+        self.transport.close()
 
     def __enter__(self) -> MavlinkEndpoint:
         return self

@@ -19,15 +19,15 @@ override CFLAGS += -std=c11 -Wall -Wextra -Werror -D_POSIX_C_SOURCE=200809L -Iin
            -isystem $(GEN)/c -I$(GEN)/can -MMD -MP
 LDLIBS  := -lm
 
-CORE    := vehicle ontime sched_buf estimator bls pd alloc piecewise onboard commands safe_mode link_mon loop lawicel can_io mav_link keyfile
-HAL     := hal_can_slcan hal_udp
+CORE    := vehicle ontime sched_buf estimator bls pd alloc piecewise onboard commands safe_mode link_mon loop lawicel can_io mav_link keyfile conn_str
+HAL     := hal_can_slcan hal_udp hal_serial hal_link
 CORE_O  := $(CORE:%=$(BUILD)/%.o) $(BUILD)/vehicle_gen.o $(BUILD)/tfr_can.o
 HAL_O   := $(HAL:%=$(BUILD)/%.o)
 # The on-board GN&C alone as a shared library: the Python-vs-C conformance test drives it with ctypes
 # (tests/test_gnc_conformance.py).
 GNC     := vehicle bls pd alloc piecewise onboard
 GNC_SO  := $(BUILD)/libtfr_gnc.so
-TESTS   := test_ontime test_sched_buf test_estimator test_lawicel test_loop test_mav_link test_commands
+TESTS   := test_ontime test_sched_buf test_estimator test_lawicel test_loop test_mav_link test_commands test_conn_str
 TEST_BIN:= $(TESTS:%=$(BUILD)/tests/%)
 
 .PHONY: all test clean fuzz fuzz-run asan

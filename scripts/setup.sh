@@ -18,6 +18,7 @@ python3 -c 'import os, sysconfig; assert os.path.exists(os.path.join(sysconfig.g
 command -v clang >/dev/null 2>&1 || need_apt+=(clang)
 dpkg -s libfuzzer-14-dev >/dev/null 2>&1 || need_apt+=(libfuzzer-14-dev)
 [ -x /usr/bin/chromium ] || need_apt+=(chromium)            # the console's browser tests (Playwright drives it)
+command -v socat >/dev/null 2>&1 || need_apt+=(socat)       # serial-radio runs: pty pairs (tfr-hil run --radio serial)
 if [ ${#need_apt[@]} -gt 0 ]; then
   echo "setup: installing Debian packages: ${need_apt[*]}" >&2
   SUDO=""; [ "$(id -u)" -eq 0 ] || SUDO=sudo

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from protocol.mavlink import MavlinkEndpoint, SigningConfig, dialect, load_key_file
+from protocol.mavlink import MAVLINK_EPOCH_UNIX_S, MavlinkEndpoint, SigningConfig, dialect, load_signing_key
 from satellite_fw.emulated.loop import Sample, SatelliteConfig, SatelliteLoop
 from satellite_fw.gnc.safe_mode import SafeKind
 from sim_plant.vehicle import load_vehicle
@@ -29,8 +29,9 @@ SAT_SYSID, SAT_COMPID = 1, 1
 
 
 class SatelliteProcess:
-    def __init__(self, vehicle: str, pty: str, peer_port: int, key: bytes, cfg: SatelliteConfig,
-                 out_dir: Path | None = None, idle_exit_s: float = 60.0):
+    def __init__(self, vehicle: str, pty: str, peer_port: int | None, key: bytes, cfg: SatelliteConfig,
+                 out_dir: Path | None = None, idle_exit_s: float = 60.0, conn: str | None = None,
+                 epoch_s: float = MAVLINK_EPOCH_UNIX_S):
         from protocol.can_bus import CanCodec, SlcanClient
         from protocol.logs import TlogWriter
 
@@ -39,8 +40,8 @@ class SatelliteProcess:
         self.codec = CanCodec()
         self.rx_names = {m.name for m in self.codec.db.messages if "PLANT" in m.senders}  # tfr.dbc transmitters
         self.tlog = TlogWriter(out_dir / "satellite.tlog") if out_dir else None
-        self.ep = MavlinkEndpoint(SAT_SYSID, SAT_COMPID, SigningConfig(key, link_id=1), peer=("127.0.0.1", peer_port),
-                                  tlog=self.tlog)
+        self.ep = MavlinkEndpoint(SAT_SYSID, SAT_COMPID, SigningConfig(key, link_id=1, epoch_s=epoch_s),
+                                  peer=None if conn else ("127.0.0.1", peer_port), tlog=self.tlog, conn=conn)
         self.can = SlcanClient(pty)
         self.idle_exit_s = idle_exit_s
         self.events_f = open(out_dir / "satellite_events.jsonl", "w") if out_dir else None  # noqa: SIM115
@@ -132,10 +133,17 @@ class SatelliteProcess:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vehicle", default="6dof")
     p.add_argument("--can", required=True, metavar="PTY", help="plant's slcan pty (printed by tfr-hil plant)")
-    p.add_argument("--mav-peer", type=int, required=True, metavar="PORT",
+    p.add_argument("--mav-peer", type=int, default=None, metavar="PORT",
                    help="UDP port on 127.0.0.1 to send MAVLink to (link relay side A or the ground)")
+    p.add_argument("--mav", default=None, metavar="CONN",
+                   help="instead of --mav-peer: udpin:HOST:PORT, udpout:HOST:PORT, tcpin:, tcp:, serial:DEVICE:BAUD")
     p.add_argument("--key", type=Path, default=None,
-                   help="signing key file (64 hex, mode 0600), required: the satellite never runs an unsigned link")
+                   help="signing key file (64 hex, mode 0600); this or --passphrase-file is required: the "
+                        "satellite never runs an unsigned link")
+    p.add_argument("--passphrase-file", type=Path, default=None,
+                   help="instead of --key: a file (mode 0600) with a passphrase; key = SHA-256 (as MAVProxy)")
+    p.add_argument("--signing-epoch", type=float, default=None,
+                   help="Unix time [s] of sim t = 0 for signing timestamps (default: the MAVLink epoch)")
     p.add_argument("--update-factor", type=int, default=None,
                    help="c [periods] (default: the vehicle TOML's mpc_update_factor)")
     p.add_argument("--link-timeout", type=float, default=3.0, help="link lost after this much silence [s sim]")
@@ -152,15 +160,20 @@ def run_from_args(a) -> int:
     c = a.update_factor or v.update_factor
     cfg = SatelliteConfig(update_factor=c, link_timeout_s=a.link_timeout, hold_periods=a.hold_periods,
                           safe=SafeKind(a.safe_mode))
-    if a.key is None:  # as the C firmware (main.c)
-        raise ValueError("--key FILE is required: the satellite never runs an unsigned link")
-    key = load_key_file(a.key)
+    if (a.mav is None) == (a.mav_peer is None):
+        raise ValueError("give exactly one of --mav CONN or --mav-peer PORT")
+    if a.key is None and a.passphrase_file is None:  # as the C firmware (main.c)
+        raise ValueError("--key FILE (or --passphrase-file FILE) is required: the satellite never runs an "
+                         "unsigned link")
+    key = load_signing_key(a.key, a.passphrase_file)
     if a.out:
         a.out.mkdir(parents=True, exist_ok=True)
-    proc = SatelliteProcess(a.vehicle, a.can, a.mav_peer, key, cfg, a.out, a.idle_exit)
+    epoch = MAVLINK_EPOCH_UNIX_S if a.signing_epoch is None else a.signing_epoch
+    proc = SatelliteProcess(a.vehicle, a.can, a.mav_peer, key, cfg, a.out, a.idle_exit, a.mav, epoch)
     try:
         if a.ready_file:
-            a.ready_file.write_text(json.dumps({"port": proc.ep.address[1], "pid": os.getpid()}))
+            port = proc.ep.address[1] if hasattr(proc.ep.transport, "address") else None
+            a.ready_file.write_text(json.dumps({"port": port, "pid": os.getpid()}))
         proc.run()
     finally:
         stats = {"stats": proc.loop.stats, "schedules": proc.loop.buffer.counts,

@@ -31,6 +31,7 @@ struct mav_link {
     uint8_t sysid, compid;
     bool signing_on;
     uint64_t epoch_offset;   /**< [10 us] added to sim time (0: MAVLink epoch = sim t 0) */
+    bool stream;             /**< byte stream (serial): a frame may span calls, never "truncated" */
     uint32_t accepted;
     uint32_t rejected[MAV_REJ_N];
     uint32_t sent;
@@ -47,7 +48,8 @@ typedef void (*mav_link_bad_fn)(void *ctx, enum mav_reject reason, uint32_t msgi
  */
 int mav_link_init(struct mav_link *l, const uint8_t *key, uint8_t link_id, uint8_t sysid, uint8_t compid);
 
-/** Parse one datagram; calls rx / bad per frame (either may be NULL). Never fails on input bytes. */
+/** Parse one datagram (or, with l->stream, the next bytes of a stream); calls rx / bad per frame
+ *  (either may be NULL). Never fails on input bytes. */
 void mav_link_parse(struct mav_link *l, const uint8_t *data, size_t len, mav_link_rx_fn rx, mav_link_bad_fn bad,
                     void *ctx);
 
@@ -62,6 +64,12 @@ size_t mav_link_encode_estimate(struct mav_link *l, const mavlink_tfr_state_esti
 size_t mav_link_encode_health(struct mav_link *l, const mavlink_tfr_thruster_health_t *m, double t, uint8_t *buf);
 size_t mav_link_encode_heartbeat(struct mav_link *l, const mavlink_heartbeat_t *m, double t, uint8_t *buf);
 size_t mav_link_encode_schedule(struct mav_link *l, const mavlink_tfr_schedule_t *m, double t, uint8_t *buf);
+
+/**
+ * key[32] = SHA-256 of the passphrase bytes pass[len], as MAVProxy's `signing key PASSPHRASE` and
+ * protocol.mavlink.key_from_passphrase derive it (the mavgen library's SHA-256, all 32 bytes).
+ */
+void mav_link_key_from_passphrase(const char *pass, size_t len, uint8_t key[32]);
 
 /** protocol.mavlink.Reject value of a reason ("unsigned", "bad_signature", ...). */
 const char *mav_reject_name(enum mav_reject r);

@@ -61,3 +61,39 @@ int keyfile_load(const char *path, uint8_t key[32], char *err, size_t cap)
     }
     return 0;
 }
+
+int keyfile_load_passphrase(const char *path, char *pass, size_t cap_pass, char *err, size_t cap)
+{
+    int fd = open(path, O_RDONLY | O_CLOEXEC);
+    if (fd < 0) {
+        snprintf(err, cap, "cannot read signing passphrase file %s: %s", path, strerror(errno));
+        return -TFR_ENOENT;
+    }
+    struct stat st;
+    char text[258];
+    ssize_t n = -1;
+    if (fstat(fd, &st) == 0) n = read(fd, text, sizeof text - 1);
+    close(fd);
+    if (n < 0) {
+        snprintf(err, cap, "cannot read signing passphrase file %s", path);
+        return -TFR_ENOENT;
+    }
+    if (st.st_mode & 077) {
+        snprintf(err, cap, "signing passphrase file %s is accessible by group/others (mode %o); chmod 600", path,
+                 (unsigned)(st.st_mode & 0777));
+        return -TFR_EPERM;
+    }
+    size_t len = (size_t)n;
+    if (len > 0 && text[len - 1] == '\n') len--;
+    if (len > 0 && text[len - 1] == '\r') len--;
+    int ok = len >= 1 && len <= 64 && len < cap_pass;
+    for (size_t i = 0; ok && i < len; i++) ok = text[i] >= 33 && text[i] <= 126;
+    if (!ok) {
+        snprintf(err, cap, "%s: signing passphrase must be one line of printable ASCII without spaces, "
+                 "1..64 characters (MAVProxy takes one word)", path);
+        return -TFR_EINVAL;
+    }
+    memcpy(pass, text, len);
+    pass[len] = 0;
+    return (int)len;
+}

@@ -3,6 +3,7 @@
  * satellite_fw/emulated/process.py, same command line and handshake).
  *
  *   tfr_fw --vehicle 3dof --can /dev/pts/N --mav-peer PORT --key link.key [--update-factor C]
+ *          [--mav udpin:HOST:PORT|udpout:HOST:PORT|serial:DEVICE:BAUD] [--passphrase-file F] [--signing-epoch S]
  *          [--link-timeout S] [--hold-periods N] [--safe-mode fallback|null] [--out DIR]
  *          [--ready-file F] [--idle-exit S]
  *
@@ -30,8 +31,9 @@
 #include <unistd.h>
 
 #include "can_io.h"
+#include "conn_str.h"
 #include "hal_can.h"
-#include "hal_udp.h"
+#include "hal_link.h"
 #include "keyfile.h"
 #include "loop.h"
 #include "mav_link.h"
@@ -43,9 +45,11 @@
 #define MAX_CYCLES 8192
 
 struct opts {
-    const char *vehicle, *can, *key, *out, *ready;
+    const char *vehicle, *can, *key, *passphrase, *out, *ready;
     int mav_peer, update_factor, hold_periods;
-    double link_timeout, idle_exit;
+    double link_timeout, idle_exit, signing_epoch;
+    struct conn_spec mav_spec; /* --mav CONN, or udpout:127.0.0.1:PEER from --mav-peer */
+    bool have_mav;
     enum safe_kind safe;
 };
 
@@ -56,7 +60,7 @@ struct app {
     struct loop_out out;
     struct mav_link ml;
     struct hal_can can;
-    struct hal_udp udp;
+    struct hal_link udp; /* the MAVLink link: UDP or serial (hal_link.h) */
     struct can_rx crx;
     int n_heard, n_parts, n_bad, n_cmds;
     mavlink_tfr_schedule_t parts[LOOP_MAX_RX];
@@ -116,7 +120,8 @@ static double parse_double(const char *s, const char *opt, double lo)
 
 static void usage(FILE *f)
 {
-    fputs("usage: tfr_fw --can PTY --mav-peer PORT --key FILE [--vehicle 6dof|3dof] [--update-factor C]\n"
+    fputs("usage: tfr_fw --can PTY (--mav-peer PORT | --mav CONN) (--key FILE | --passphrase-file FILE)\n"
+          "              [--signing-epoch UNIX_S] [--vehicle 6dof|3dof] [--update-factor C]\n"
           "              [--link-timeout S] [--hold-periods N] [--safe-mode fallback|null] [--out DIR]\n"
           "              [--ready-file FILE] [--idle-exit S]\n"
           "C firmware of the satellite: CAN (slcan pty) to the plant, signed MAVLink 2 (UDP 127.0.0.1) to the ground.\n",
@@ -126,12 +131,15 @@ static void usage(FILE *f)
 static struct opts parse_args(int argc, char **argv)
 {
     struct opts o = {.vehicle = "6dof", .link_timeout = 3.0, .idle_exit = 60.0, .safe = SAFE_FALLBACK};
-    enum { O_VEH = 1, O_CAN, O_PEER, O_KEY, O_C, O_LT, O_HOLD, O_SAFE, O_OUT, O_READY, O_IDLE, O_HELP };
+    enum { O_VEH = 1, O_CAN, O_PEER, O_KEY, O_C, O_LT, O_HOLD, O_SAFE, O_OUT, O_READY, O_IDLE, O_HELP, O_MAV, O_PASS,
+           O_EPOCH };
     static const struct option lo[] = {
         {"vehicle", 1, 0, O_VEH}, {"can", 1, 0, O_CAN}, {"mav-peer", 1, 0, O_PEER}, {"key", 1, 0, O_KEY},
         {"update-factor", 1, 0, O_C}, {"link-timeout", 1, 0, O_LT}, {"hold-periods", 1, 0, O_HOLD},
         {"safe-mode", 1, 0, O_SAFE}, {"out", 1, 0, O_OUT}, {"ready-file", 1, 0, O_READY},
-        {"idle-exit", 1, 0, O_IDLE}, {"help", 0, 0, O_HELP}, {0, 0, 0, 0}};
+        {"idle-exit", 1, 0, O_IDLE}, {"help", 0, 0, O_HELP}, {"mav", 1, 0, O_MAV}, {"passphrase-file", 1, 0, O_PASS},
+        {"signing-epoch", 1, 0, O_EPOCH}, {0, 0, 0, 0}};
+    char err[512];
     int c;
     opterr = 0;
     while ((c = getopt_long(argc, argv, "", lo, NULL)) != -1) {
@@ -151,6 +159,12 @@ static struct opts parse_args(int argc, char **argv)
         case O_OUT: o.out = optarg; break;
         case O_READY: o.ready = optarg; break;
         case O_IDLE: o.idle_exit = parse_double(optarg, "--idle-exit", 0.001); break;
+        case O_MAV:
+            if (conn_parse(optarg, &o.mav_spec, err, sizeof err) != 0) die("%s", err);
+            o.have_mav = true;
+            break;
+        case O_PASS: o.passphrase = optarg; break;
+        case O_EPOCH: o.signing_epoch = parse_double(optarg, "--signing-epoch", 1420070400.0); break;
         case O_HELP: usage(stdout); exit(0);
         default:
             usage(stderr);
@@ -159,8 +173,14 @@ static struct opts parse_args(int argc, char **argv)
     }
     if (optind < argc) die("unexpected argument '%s'", argv[optind]);
     if (!o.can) die("%s", "--can PTY is required (the plant's slcan pty)");
-    if (!o.mav_peer) die("%s", "--mav-peer PORT is required (UDP port of the link relay on 127.0.0.1)");
-    if (!o.key) die("%s", "--key FILE is required: the firmware never runs an unsigned link");
+    if (!o.mav_peer == !o.have_mav)
+        die("%s", "give exactly one of --mav CONN (udpin:HOST:PORT, udpout:HOST:PORT, serial:DEVICE:BAUD) or "
+                  "--mav-peer PORT (UDP port of the link relay on 127.0.0.1)");
+    if (o.mav_peer) {
+        o.mav_spec = (struct conn_spec){.kind = CONN_UDPOUT, .ip = {127, 0, 0, 1}, .port = (uint16_t)o.mav_peer};
+    }
+    if (!o.key == !o.passphrase)
+        die("%s", "give exactly one of --key FILE or --passphrase-file FILE: the firmware never runs an unsigned link");
     return o;
 }
 
@@ -243,7 +263,7 @@ static void drain_udp(struct app *a)
 {
     static uint8_t buf[65536];
     for (int i = 0; i < 1000; i++) {
-        ssize_t n = hal_udp_recv(&a->udp, buf, sizeof buf);
+        ssize_t n = hal_link_recv(&a->udp, buf, sizeof buf);
         if (n < 0) break;
         mav_link_parse(&a->ml, buf, (size_t)n, on_mav_rx, on_mav_bad, a);
     }
@@ -261,7 +281,7 @@ static void send_mav(struct app *a, const struct loop_msg *m, double t)
     case LOOP_MSG_HEALTH: n = mav_link_encode_health(&a->ml, &m->u.health, t, buf); break;
     case LOOP_MSG_CMD_ACK: n = mav_link_encode_command_ack(&a->ml, &m->u.cmd_ack, t, buf); break;
     }
-    hal_udp_send(&a->udp, buf, n);
+    hal_link_send(&a->udp, buf, n);
     tlog_write(a, buf, n);
 }
 
@@ -283,7 +303,7 @@ static void run_period(struct app *a, const struct can_period *p)
                               .system_status = 4, .mavlink_version = 3};
     uint8_t buf[MAVLINK_MAX_PACKET_LEN];
     size_t n = mav_link_encode_heartbeat(&a->ml, &hb, p->t, buf);
-    hal_udp_send(&a->udp, buf, n);
+    hal_link_send(&a->udp, buf, n);
     tlog_write(a, buf, n);
     struct tfr_can_frame f[4];
     int nf = can_tx_thruster_cmd(a->v, p->k, a->out.on_times, f);
@@ -366,12 +386,14 @@ static void write_summary(struct app *a)
                "\"max\": %.1f},\n  \"compute_us\": {\"what\": \"loop_step (GN&C of one period), CLOCK_MONOTONIC\", "
                "\"p50\": %.3f, \"p95\": %.3f, \"max\": %.3f, \"controller\": \"%s\"},\n  \"can\": {\"rx_frames\": %u, \"rx_errors\": %u, \"malformed_lines\": %u, "
                "\"incomplete_periods\": %u, \"tx_frames\": %u, \"tx_dropped\": %u, \"tx_acks\": %u, \"nacks\": %u},\n"
-               "  \"udp\": {\"port\": %u, \"sent\": %u, \"send_errors\": %u, \"rx_overflow\": %u}}\n}\n",
+               "  \"udp\": {\"port\": %u, \"sent\": %u, \"send_errors\": %u, \"rx_overflow\": %u, "
+               "\"bytes_sent\": %llu, \"bytes_received\": %llu}}\n}\n",
             a->ml.accepted, a->v->name, a->periods, safe_mode_kind_name(a->o.safe),
             a->periods ? a->cycle_sum_us / a->periods : 0.0, p50, p95, a->cycle_max_us, c50 * 1e-3, c95 * 1e-3,
             cmax * 1e-3, onboard_name(a->loop.cmd.controller), a->crx.frames,
             a->crx.rx_errors, a->can.rx.malformed, a->crx.incomplete, a->can.tx_frames, a->can.tx_dropped,
-            a->can.tx_acks, a->can.nacks, a->udp.port, a->udp.sent, a->udp.send_errors, a->rx_overflow);
+            a->can.tx_acks, a->can.nacks, a->udp.port, a->udp.sent, a->udp.send_errors, a->rx_overflow,
+            (unsigned long long)a->udp.bytes_sent, (unsigned long long)a->udp.bytes_received);
     fclose(f);
     rename(tmp, a->path_json);
 }
@@ -404,8 +426,17 @@ int main(int argc, char **argv)
     }
     char err[512];
     uint8_t key[32];
-    if (keyfile_load(a->o.key, key, err, sizeof err) != 0) die("%s", err);
+    if (a->o.key) {
+        if (keyfile_load(a->o.key, key, err, sizeof err) != 0) die("%s", err);
+    } else {
+        char pass[72];
+        int n = keyfile_load_passphrase(a->o.passphrase, pass, sizeof pass, err, sizeof err);
+        if (n < 0) die("%s", err);
+        mav_link_key_from_passphrase(pass, (size_t)n, key);
+        memset(pass, 0, sizeof pass);
+    }
     mav_link_init(&a->ml, key, SAT_LINK_ID, SAT_SYSID, SAT_COMPID);
+    if (a->o.signing_epoch > 0) a->ml.epoch_offset = (uint64_t)llround((a->o.signing_epoch - 1420070400.0) * 1e5);
     memset(key, 0, sizeof key);
     can_rx_init(&a->crx);
     a->crx.n_gyro = a->v->n_gyro; /* SENS_RATE frames per period (vehicle TOML) */
@@ -420,16 +451,19 @@ int main(int argc, char **argv)
         a->tlog = open_out(a, "satellite.tlog", "ab");
     }
     if (hal_can_open(&a->can, a->o.can, 5.0, err, sizeof err) != 0) die("%s", err);
-    if (hal_udp_open(&a->udp, (uint16_t)a->o.mav_peer) != 0) die("%s", "cannot bind UDP on 127.0.0.1");
+    if (hal_link_open(&a->udp, &a->o.mav_spec, err, sizeof err) != 0) die("%s", err);
+    a->ml.stream = a->udp.stream;
     if (a->o.ready) write_ready(a);
-    fprintf(stderr, "tfr_fw: %s, CAN %s, MAVLink 127.0.0.1:%u -> %d (signed), c = %d, safe mode %s\n", a->v->name,
-            a->o.can, a->udp.port, a->o.mav_peer, cfg.update_factor, safe_mode_kind_name(a->o.safe));
+    char conn[320];
+    conn_format(&a->o.mav_spec, conn, sizeof conn);
+    fprintf(stderr, "tfr_fw: %s, CAN %s, MAVLink %s (local port %u, signed), c = %d, safe mode %s\n", a->v->name,
+            a->o.can, conn, a->udp.port, cfg.update_factor, safe_mode_kind_name(a->o.safe));
     a->last_can_rx = mono_s();
     int rc = 0;
     bool can_up = true;
     while (!stop_flag) {
         struct pollfd p[2] = {{can_up ? a->can.fd : -1, (short)(POLLIN | (a->can.tx_len ? POLLOUT : 0)), 0},
-                              {a->udp.fd, POLLIN, 0}};
+                              {a->udp.fd, (short)(POLLIN | (a->udp.tx_len ? POLLOUT : 0)), 0}};
         int pr = poll(p, 2, 200);
         if (pr < 0) {
             if (errno == EINTR) continue;
@@ -437,6 +471,7 @@ int main(int argc, char **argv)
             rc = 1;
             break;
         }
+        if (p[1].revents & POLLOUT) hal_link_flush(&a->udp);
         if (p[1].revents & POLLIN) drain_udp(a);
         if (p[0].revents & POLLOUT) hal_can_flush(&a->can);
         if (p[0].revents & (POLLIN | POLLHUP | POLLERR)) {
@@ -457,7 +492,7 @@ int main(int argc, char **argv)
     if (stop_flag) fprintf(stderr, "tfr_fw: signal %d, exiting\n", (int)stop_flag);
     write_summary(a);
     hal_can_close(&a->can);
-    hal_udp_close(&a->udp);
+    hal_link_close(&a->udp);
     if (a->events) fclose(a->events);
     if (a->tlog) fclose(a->tlog);
     return rc;

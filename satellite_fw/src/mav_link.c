@@ -116,10 +116,21 @@ void mav_link_parse(struct mav_link *l, const uint8_t *data, size_t len, mav_lin
             st->parse_state = MAVLINK_PARSE_STATE_IDLE;
         }
     }
-    if (st->parse_state != MAVLINK_PARSE_STATE_IDLE && st->parse_state != MAVLINK_PARSE_STATE_UNINIT) {
+    if (!l->stream && st->parse_state != MAVLINK_PARSE_STATE_IDLE && st->parse_state != MAVLINK_PARSE_STATE_UNINIT) {
         reject(l, MAV_REJ_TRUNCATED, 0, bad, ctx);
         mavlink_reset_channel_status(CHAN_RX);
     }
+}
+
+void mav_link_key_from_passphrase(const char *pass, size_t len, uint8_t key[32])
+{
+    mavlink_sha256_ctx ctx;
+    uint8_t first6[6];
+    mavlink_sha256_init(&ctx);
+    mavlink_sha256_update(&ctx, pass, (uint32_t)len);
+    mavlink_sha256_final_48(&ctx, first6); /* pads and runs the last block: ctx.counter holds H0..H7 */
+    for (int i = 0; i < 8; i++)
+        for (int b = 0; b < 4; b++) key[4 * i + b] = (uint8_t)(ctx.counter[i] >> (24 - 8 * b));
 }
 
 /* Signing clock: max(sim time, the library's running timestamp: last sent + 1, newest accepted). */
