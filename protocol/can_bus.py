@@ -310,15 +310,43 @@ def open_client_bus(path: str, bitrate: int = 500_000) -> can.BusABC:
     return can.Bus(interface="slcan", channel=path, bitrate=bitrate, sleep_after_open=0)
 
 
-class SlcanClient:
-    """Client end with a ``can.Notifier`` reader thread and non-blocking sends.
+def open_bus(interface: str, channel: str | None, bitrate: int = 500_000, listen_only: bool = False) -> can.BusABC:
+    """Open any python-can interface as a node: ``slcan`` (a USB-CAN adapter or a ``tfr-hil canbus``
+    pty; no 2 s open delay), ``socketcan`` (Linux, e.g. can0), ``virtual`` (in-process only), ...
+
+    Raises ValueError (one line: what failed, what is allowed) instead of python-can's exceptions.
+    """
+    if interface not in can.VALID_INTERFACES:
+        raise ValueError(f"unknown CAN interface {interface!r}; python-can knows: "
+                         f"{', '.join(sorted(can.VALID_INTERFACES))}")
+    if not 10_000 <= bitrate <= 1_000_000:
+        raise ValueError(f"CAN bitrate must be 10000..1000000 bit/s, got {bitrate}")
+    kw: dict[str, Any] = {"bitrate": bitrate}
+    if interface == "slcan":
+        if not channel:
+            raise ValueError("--can-interface slcan needs --can-channel (the adapter's serial device or pty)")
+        kw.update(sleep_after_open=0, listen_only=listen_only)
+    try:
+        return can.Bus(interface=interface, channel=channel, **kw)
+    except (can.CanError, OSError, ValueError, ImportError) as e:
+        raise ValueError(f"cannot open CAN interface {interface} channel {channel}: {e}") from None
+
+
+class CanNode:
+    """One node on a bus through any python-can interface, with a ``can.Notifier`` reader thread
+    and non-blocking sends (the same API as :class:`SlcanPtyServer`: ``path``, ``is_open``, ``send``,
+    ``recv``, ``set_time``, ``counters``, ``close``).
 
     Received frames go to ``listeners`` and a queue (:meth:`recv`); python-can stamps
     them with wall time, so they are re-stamped with :attr:`t_sim` [s] (sim time).
     """
 
-    def __init__(self, path: str, listeners: Iterable[Callable[[can.Message], Any]] = (), log: Any = None) -> None:
-        self.bus = open_client_bus(path)
+    is_open = True  # an opened python-can bus is on the bus
+
+    def __init__(self, interface: str, channel: str | None, bitrate: int = 500_000,
+                 listeners: Iterable[Callable[[can.Message], Any]] = (), log: Any = None) -> None:
+        self.bus = open_bus(interface, channel, bitrate)
+        self.path = f"{interface}:{channel}"
         self.log = log
         self.t_sim = 0.0
         self.queue: queue.SimpleQueue[can.Message] = queue.SimpleQueue()
@@ -362,8 +390,25 @@ class SlcanClient:
         self.notifier.stop(timeout=1.0)
         self.bus.shutdown()
 
-    def __enter__(self) -> SlcanClient:
+    def __enter__(self) -> CanNode:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class SlcanClient(CanNode):
+    """The satellite's end of an slcan pty (the plant's adapter or a ``tfr-hil canbus`` node)."""
+
+    def __init__(self, path: str, listeners: Iterable[Callable[[can.Message], Any]] = (), log: Any = None) -> None:
+        super().__init__("slcan", path, 500_000, listeners, log)
+
+
+def open_plant_can(interface: str = "pty", channel: str | None = None, bitrate: int = 500_000,
+                   log: Any = None) -> SlcanPtyServer | CanNode:
+    """The plant's CAN: ``pty`` = its own slcan adapter on a pseudo-terminal (the peer opens ``.path``),
+    otherwise a node on a bus through python-can (``slcan`` + a serial device or ``tfr-hil canbus``
+    pty, ``socketcan``, ``virtual``)."""
+    if interface == "pty":
+        return SlcanPtyServer(log=log)
+    return CanNode(interface, channel, bitrate, log=log)

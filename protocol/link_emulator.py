@@ -27,6 +27,9 @@ from __future__ import annotations
 
 import argparse
 import enum
+import fcntl
+import os
+import termios
 import heapq
 import json
 import math
@@ -229,6 +232,11 @@ class LinkEmulator:
 # ---------------------------------------------------------------- UDP relay
 
 
+def _inq(fd: int) -> int:
+    """Bytes waiting to be read on a tty (FIONREAD)."""
+    return struct.unpack("i", fcntl.ioctl(fd, termios.FIONREAD, b"\0\0\0\0"))[0]
+
+
 def signature_time(frame: bytes, epoch_offset: int = 0) -> float | None:
     """Sim time [s] from a signed MAVLink 2 frame's timestamp (10 us units), or None if unsigned."""
     if len(frame) < 25 or frame[0] != 0xFD or not frame[2] & 1:
@@ -237,11 +245,15 @@ def signature_time(frame: bytes, epoch_offset: int = 0) -> float | None:
 
 
 class LinkRelay:
-    """An emulator between two MAVLink UDP endpoints on 127.0.0.1.
+    """An emulator between two MAVLink endpoints (UDP on 127.0.0.1, or any connection strings).
 
     Side A (satellite) sends to ``port_a``; its frames travel UP and leave from
     the B socket to the ground. Side B (ground) sends to ``port_b``; frames travel
     DOWN to A. Peer addresses are given or learned from the first datagram.
+    ``conn_a`` / ``conn_b`` (``protocol.connection`` strings, e.g. ``serial:/dev/pts/3:57600``)
+    replace the UDP side; stream sides are cut into frames before they are submitted.
+    ``observer`` (a connection string) gets a copy of every delivered frame, both directions
+    (a MAVProxy or QGroundControl watching the link); what it sends back is counted and dropped.
     Sim time comes from :meth:`advance`; with ``stamp_from_signature`` a signed
     frame is submitted at the sim time of its own signing timestamp instead.
     Call :meth:`pump` (or :meth:`advance`) to move frames.
@@ -249,15 +261,36 @@ class LinkRelay:
 
     def __init__(self, emulator: LinkEmulator, port_a: int = 0, port_b: int = 0,
                  peer_a: tuple[str, int] | None = None, peer_b: tuple[str, int] | None = None,
-                 stamp_from_signature: bool = True, epoch_offset: int = 0) -> None:
+                 stamp_from_signature: bool = True, epoch_offset: int = 0, conn_a: str | None = None,
+                 conn_b: str | None = None, observer: str | None = None,
+                 far_ends: dict[Direction, tuple[str, float]] | None = None) -> None:
+        from protocol.connection import open_transport
+
         self.emu = emulator
-        self.sock_a = self._bind(port_a)
-        self.sock_b = self._bind(port_b)
-        self.peer_a, self.peer_b = peer_a, peer_b
+        self.side_a = open_transport(conn_a) if conn_a else self._udp(port_a, peer_a)
+        self.side_b = open_transport(conn_b) if conn_b else self._udp(port_b, peer_b)
+        self.observer = open_transport(observer) if observer else None
+        self.observer_rx = 0
         self.stamp_from_signature = stamp_from_signature
         self.epoch_offset = epoch_offset
         self.t_sim = 0.0
         self.undeliverable = 0
+        self.heartbeats = {Direction.UP: 0, Direction.DOWN: 0}
+        """HEARTBEAT frames received from side A (UP) and side B (DOWN)."""
+        # far_ends {direction of the frames written there: (tty path the reader opened, wait [s])}:
+        # opened only to ask the kernel how many bytes wait there (FIONREAD), never read
+        self._far = {d: (os.open(p, os.O_RDONLY | os.O_NOCTTY | os.O_NONBLOCK), w)
+                     for d, (p, w) in (far_ends or {}).items()}
+        self.far_waits_timed_out = 0
+
+    @staticmethod
+    def _udp(port: int, peer: tuple[str, int] | None):
+        from protocol.connection import ConnSpec, UdpTransport
+
+        t = UdpTransport(ConnSpec("udpin", LOCALHOST, port), bind=(LOCALHOST, port), peer=peer)
+        t.learn_peer = False
+        t.learn_once = peer is None
+        return t
 
     @staticmethod
     def _bind(port: int) -> socket.socket:
@@ -267,49 +300,96 @@ class LinkRelay:
         return s
 
     @property
-    def ports(self) -> tuple[int, int]:
-        return self.sock_a.getsockname()[1], self.sock_b.getsockname()[1]
+    def ports(self) -> tuple[int | None, int | None]:
+        return tuple(getattr(t, "address", (None, None))[1] for t in (self.side_a, self.side_b))
 
-    def _drain(self, sock: socket.socket, direction: Direction) -> None:
-        while True:
-            try:
-                data, addr = sock.recvfrom(65535)
-            except (BlockingIOError, ConnectionRefusedError):
-                return
-            if direction is Direction.UP and self.peer_a is None:
-                self.peer_a = addr
-            if direction is Direction.DOWN and self.peer_b is None:
-                self.peer_b = addr
+    def _drain(self, side, direction: Direction) -> None:
+        for data, addr in side.recv():
+            if getattr(side, "learn_once", False) and side.peer is None and addr is not None:
+                side.peer = addr
+            if len(data) >= 10 and data[0] == 0xFD and data[7:10] == b"\0\0\0":
+                self.heartbeats[direction] += 1
             t = signature_time(data, self.epoch_offset) if self.stamp_from_signature else None
             ch = self.emu.channels[direction]
             t = self.t_sim if t is None else max(t, ch.last_t)
             self.emu.submit(direction, data, t)
 
     def pump(self) -> int:
-        """Read pending datagrams, forward frames due at the current sim time; return frames forwarded."""
-        self._drain(self.sock_a, Direction.UP)
-        self._drain(self.sock_b, Direction.DOWN)
+        """Read pending frames, forward frames due at the current sim time; return frames forwarded."""
+        self._drain(self.side_a, Direction.UP)
+        self._drain(self.side_b, Direction.DOWN)
+        if self.observer is not None:
+            self.observer_rx += len(self.observer.recv())
         n = 0
+        pre = {d: _inq(fd) for d, (fd, _) in self._far.items()}
+        written = {d: 0 for d in self._far}
         for d in self.emu.deliverable(self.t_sim):
-            sock, peer = (self.sock_b, self.peer_b) if d.direction is Direction.UP else (self.sock_a, self.peer_a)
-            if peer is None:
-                self.undeliverable += 1
-                continue
-            try:
-                sock.sendto(d.data, peer)
+            side = self.side_b if d.direction is Direction.UP else self.side_a
+            if side.send(d.data):
                 n += 1
-            except (BlockingIOError, ConnectionRefusedError):
+                if d.direction in written:
+                    written[d.direction] += len(d.data)
+            else:
                 self.undeliverable += 1
+            if self.observer is not None:
+                self.observer.send(d.data)
+        for d, nbytes in written.items():
+            if nbytes:
+                self._wait_far(d, pre[d] + nbytes)
         return n
+
+    def _wait_far(self, d: Direction, want: int) -> None:
+        """Until the bytes just written reached the reader's tty (a socat hop is another process),
+        at most the side's wait [s wall]. A reader that reads at once makes the count drop early:
+        that ends the wait by timeout, so keep that side's wait short."""
+        fd, wait_s = self._far[d]
+        t_end = time.monotonic() + wait_s
+        side = self.side_b if d is Direction.UP else self.side_a
+        while _inq(fd) < want:
+            if time.monotonic() > t_end:
+                self.far_waits_timed_out += 1
+                return
+            side.flush()
+            time.sleep(0.0002)
+
+    def wait_heartbeats(self, direction: Direction, n: int, timeout_s: float) -> bool:
+        """Read (without forwarding) until ``n`` HEARTBEATs came from that side, at most ``timeout_s``
+        [s wall]; True if they did.
+
+        A stream side (a serial radio through socat) adds a process hop that a datagram does not:
+        a frame written before the sender's CAN reply may still be in flight when the plant's
+        phase arrives. Every endpoint sends one HEARTBEAT per period after its other frames, so
+        counting them is a barrier that keeps lockstep runs independent of that hop.
+        """
+        side = self.side_a if direction is Direction.UP else self.side_b
+        t_end = time.monotonic() + timeout_s
+        while True:
+            self._drain(side, direction)
+            if self.heartbeats[direction] >= n:
+                return True
+            left = t_end - time.monotonic()
+            if left <= 0:
+                return False
+            select.select([side.fileno()], [], [], min(left, 0.05))
 
     def advance(self, t_sim: float) -> int:
         """Set sim time [s] (non-decreasing) and pump."""
         self.t_sim = max(self.t_sim, t_sim)
         return self.pump()
 
+    def transport_stats(self) -> dict:
+        """Bytes and frames through each side (and the observer) of the relay."""
+        out = {"a": self.side_a.stats(), "b": self.side_b.stats(), "far_waits_timed_out": self.far_waits_timed_out}
+        if self.observer is not None:
+            out["observer"] = {**self.observer.stats(), "frames_from_observer": self.observer_rx}
+        return out
+
     def close(self) -> None:
-        self.sock_a.close()
-        self.sock_b.close()
+        for t in (self.side_a, self.side_b, self.observer):
+            if t is not None:
+                t.close()
+        for fd, _ in self._far.values():
+            os.close(fd)
 
     def __enter__(self) -> LinkRelay:
         return self
@@ -355,7 +435,8 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.monotonic()
     try:
         while True:
-            r, _, _ = select.select([relay.sock_a, relay.sock_b, ctrl], [], [], 0.005 if a.clock == "wall" else 0.5)
+            fds = [relay.side_a.fileno(), relay.side_b.fileno(), ctrl]
+            r, _, _ = select.select([f for f in fds if f != -1], [], [], 0.005 if a.clock == "wall" else 0.5)
             if a.clock == "wall":
                 relay.t_sim = a.factor * (time.monotonic() - t0)
             relay.pump()  # data sockets are drained before any control datagram is read

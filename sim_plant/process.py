@@ -144,6 +144,9 @@ class PlantProcessConfig:
     out_dir: Path | None = None
     require: tuple[str, ...] = ()
     join_timeout_s: float = 30.0
+    can_interface: str = "pty"
+    can_channel: str | None = None
+    can_bitrate: int = 500_000
 
     def __post_init__(self):
         unknown = set(self.require) - set(PARTICIPANTS)
@@ -166,7 +169,7 @@ class PlantProcess:
                                                    truth_errors=cfg.truth_errors))
         for fl in cfg.failures:
             self.plant.inject(fl)
-        from protocol.can_bus import CanCodec, SlcanPtyServer
+        from protocol.can_bus import CanCodec, open_plant_can
         from protocol.logs import CanLogWriter
 
         self.codec = CanCodec()
@@ -174,8 +177,9 @@ class PlantProcess:
         self.can_log = None
         if cfg.out_dir is not None:
             cfg.out_dir.mkdir(parents=True, exist_ok=True)
-            self.can_log = CanLogWriter(cfg.out_dir / "can.log")
-        self.can = SlcanPtyServer(log=self.can_log)
+            if cfg.can_interface == "pty":  # on a bus, a listening node writes the log (candump)
+                self.can_log = CanLogWriter(cfg.out_dir / "can.log")
+        self.can = open_plant_can(cfg.can_interface, cfg.can_channel, cfg.can_bitrate, log=self.can_log)
         self.can_bad_frames = 0
         self.z = session
         self._lock = threading.Lock()
@@ -495,6 +499,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--require", type=lambda s: tuple(w for w in s.split(",") if w), default=(),
                    help="participants that must be alive before period 0, e.g. relay,ground")
     p.add_argument("--join-timeout", type=float, default=30.0, help="wall limit for --require [s]")
+    p.add_argument("--can-interface", default="pty",
+                   help="pty (default: the plant is the slcan adapter on a pseudo-terminal) or a python-can "
+                        "interface to join a bus as a node: slcan (USB-CAN adapter or tfr-hil canbus pty), "
+                        "socketcan, virtual, ...")
+    p.add_argument("--can-channel", default=None, help="python-can channel, e.g. /dev/ttyACM0, can0")
+    p.add_argument("--can-bitrate", type=int, default=500_000, help="CAN bit rate [bit/s]")
 
 
 def run_from_args(a) -> int:
@@ -504,7 +514,8 @@ def run_from_args(a) -> int:
     cfg = PlantProcessConfig(vehicle=a.vehicle, x0=a.x0, duration_s=a.duration, seed=a.seed, noise=a.noise,
                              truth_errors=a.truth_errors, clock=ClockMode(a.clock), factor=a.factor,
                              failures=fails, cmd_timeout_s=a.cmd_timeout, out_dir=a.out,
-                             require=a.require, join_timeout_s=a.join_timeout)
+                             require=a.require, join_timeout_s=a.join_timeout, can_interface=a.can_interface,
+                             can_channel=a.can_channel, can_bitrate=a.can_bitrate)
     session = open_zenoh(a.zenoh_connect, a.zenoh_listen) if (a.zenoh_connect or a.zenoh_listen) else None
     proc = None
     try:

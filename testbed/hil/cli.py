@@ -38,6 +38,17 @@ def add_run_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-prediction", action="store_true", help="MPC without the delay-compensating prediction")
     p.add_argument("--delay-periods", type=int, default=None,
                    help="accepted for symmetry with `sim`; in `run` the delay is the MPC's real c")
+    p.add_argument("--can-interface", choices=["pty", "canbus"], default=None,
+                   help="CAN wiring: pty (the plant is the adapter) or canbus (tfr-hil canbus: plant, satellite "
+                        "and a logger as nodes on their own slcan ptys)")
+    p.add_argument("--can-bitrate", type=int, default=None, help="CAN bit rate [bit/s] (default 500000)")
+    p.add_argument("--radio", choices=["udp", "serial"], default=None,
+                   help="MAVLink wiring: udp, or serial (socat pty pairs at --baud, the link emulator between)")
+    p.add_argument("--baud", type=int, default=None, help="serial radio line rate [bit/s] (default 57600)")
+    p.add_argument("--observer", default=None, metavar="CONN",
+                   help="send a copy of every delivered MAVLink frame here, e.g. udpout:127.0.0.1:14550 (MAVProxy)")
+    p.add_argument("--passphrase-file", default=None, metavar="FILE",
+                   help="link key = SHA-256 of the passphrase in FILE (mode 0600), as MAVProxy's `signing key`")
     p.add_argument("--json", action="store_true")
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/<scenario>-<time>)")
     p.add_argument("--console", action="store_true",
@@ -54,7 +65,9 @@ def scenario_from_args(a):
                             noise=a.noise, truth_errors=a.truth_errors, failed=a.failed, clock_mode=a.clock,
                             factor=a.factor, prediction=False if a.no_prediction else None,
                             controller=a.controller, attitude_error=a.attitude_error, satellite_kind=a.satellite,
-                            mpc_variant=a.mpc_variant)
+                            mpc_variant=a.mpc_variant, can_interface=a.can_interface, can_bitrate=a.can_bitrate,
+                            radio_transport=a.radio, baud=a.baud, observer=a.observer,
+                            passphrase_file=a.passphrase_file)
     from sim_plant.vehicle import load_vehicle
 
     c = load_vehicle(sc.vehicle).update_factor
@@ -103,7 +116,8 @@ def _passthrough(module: str):
 PASSTHROUGH = (("plant", "sim_plant.process", "the plant process alone (clock owner)"),
                ("satellite", "satellite_fw.emulated.process", "the emulated satellite alone"),
                ("groundstation", "groundstation.daemon", "the ground-station MPC daemon alone"),
-               ("relay", "testbed.hil.relay", "the link relay alone"))
+               ("relay", "testbed.hil.relay", "the link relay alone"),
+               ("canbus", "protocol.can_hub", "a CAN bus with one slcan pty per node"))
 """Subcommands that hand every argument to one process's own parser (testbed/cli.py dispatches them
 before its own parsing: argparse's REMAINDER does not take a leading --flag)."""
 

@@ -33,6 +33,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from testbed.hil import wiring
 from testbed.hil.scenario import Scenario
 
 PY = sys.executable
@@ -242,6 +243,12 @@ def run_hil(sc: Scenario, out: Path, progress=None, wall_timeout_s: float | None
     v = load_vehicle(sc.vehicle)
     x0, x_ref = maneuver(v.dof, sc.maneuver)
     key_file = _prepare_out(out)
+    key_args = ["--passphrase-file", sc.radio.passphrase_file] if sc.radio.passphrase_file else ["--key", str(key_file)]
+    if sc.radio.passphrase_file:
+        from protocol.mavlink import load_passphrase_file
+
+        load_passphrase_file(sc.radio.passphrase_file)  # a bad file is a clear error before any process starts
+    epoch = float(int(time.time()))  # signing timestamps: Unix time of sim t = 0, as MAVLink tools expect
     zep = f"tcp/127.0.0.1:{free_port()}"
     z = open_zenoh(listen=[zep], mode="router")
     print(f"tfr-hil run: {sc.name} -> {out}; live view: tfr-hil monitor --zenoh-connect {zep}",
@@ -254,16 +261,28 @@ def run_hil(sc: Scenario, out: Path, progress=None, wall_timeout_s: float | None
         if console:
             pg.start("console", [PY, "-m", "testbed.console.cli", "--zenoh-connect", zep, "--out", str(out),
                                  "--new-token", "--ready-file", str(out / "console.ready")])
-        pg.start("plant", _plant_argv(sc, out, x0, zep))
+        bus = wiring.start_canbus(pg, PY, out, sc.can.echo, _wait_file) if sc.can.interface == "canbus" else None
+        bus_args = ["--can-interface", "slcan", "--can-channel", bus["plant"],
+                    "--can-bitrate", str(sc.can.bitrate)] if bus else []
+        pg.start("plant", _plant_argv(sc, out, x0, zep) + bus_args)
+        tty = wiring.start_serial_pairs(pg, out, ("sat", "gnd")) if sc.radio.transport == "serial" else None
+        mav_sat, mav_gnd = (f"serial:{tty[n][0]}:{sc.radio.baud}" for n in ("sat", "gnd")) if tty else (None, None)
         gport = free_udp_port()
-        pg.start("relay", [PY, "-m", "testbed.hil.relay", "--config", json.dumps(sc.link_json()),
-                           "--seed", str(sc.seed), "--period", str(v.period), "--zenoh-connect", zep,
-                           "--peer-b", str(gport), "--out", str(out), "--ready-file", str(out / "relay.ready")])
+        relay_argv = [PY, "-m", "testbed.hil.relay", "--config", json.dumps(sc.link_json()),
+                      "--seed", str(sc.seed), "--period", str(v.period), "--zenoh-connect", zep,
+                      "--peer-b", str(gport), "--out", str(out), "--ready-file", str(out / "relay.ready"),
+                      "--signing-epoch", repr(epoch)]
+        relay_argv += ["--conn-a", f"serial:{tty['sat'][1]}:{sc.radio.baud}",
+                       "--conn-b", f"serial:{tty['gnd'][1]}:{sc.radio.baud}",
+                       "--far-a", tty["sat"][0], "--far-b", tty["gnd"][0]] if tty else []
+        relay_argv += ["--observer", sc.radio.observer] if sc.radio.observer else []
+        pg.start("relay", relay_argv)
         plant = _wait_file(out / "plant.ready", pg, "plant")
         relay = _wait_file(out / "relay.ready", pg, "relay")
-        gs_cmd = _ground_argv(sc, out, v, x0, x_ref, gport, relay["port_b"], key_file, zep)
+        gs_cmd = _ground_argv(sc, out, v, x0, x_ref, gport, relay["port_b"], key_args, zep, mav_gnd, epoch)
         pg.start("ground", gs_cmd)
-        pg.start("satellite", [*sat_prog, *_satellite_args(sc, out, plant["pty"], relay["port_a"], key_file, c)])
+        pg.start("satellite", [*sat_prog, *_satellite_args(sc, out, bus["satellite"] if bus else plant["pty"],
+                                                            relay["port_a"], key_args, c, mav_sat, epoch)])
         _wait_file(out / "ground.ready", pg, "ground")
         sat = _wait_file(out / "sat.ready", pg, "satellite")
         if console:
@@ -314,8 +333,8 @@ def _plant_argv(sc: Scenario, out: Path, x0, zep: str) -> list[str]:
     return argv
 
 
-def _ground_argv(sc: Scenario, out: Path, v, x0, x_ref, port: int, mav_peer: int, key_file: Path,
-                 zep: str) -> list[str]:
+def _ground_argv(sc: Scenario, out: Path, v, x0, x_ref, port: int, mav_peer: int, key_args: list[str],
+                 zep: str, mav: str | None = None, epoch: float | None = None) -> list[str]:
     n = 3 if v.dof == 6 else 2
     factor = None if sc.clock.mode == "lockstep" else (1.0 if sc.clock.mode == "realtime" else sc.clock.factor)
     argv = [PY, "-m", "groundstation.daemon", "--vehicle", sc.vehicle,
@@ -323,9 +342,10 @@ def _ground_argv(sc: Scenario, out: Path, v, x0, x_ref, port: int, mav_peer: int
             "--compute-time", str(sc.controller.compute_time_s), "--margin", str(sc.controller.margin_s),
             "--attitude-error", sc.controller.attitude_error, "--mpc", json.dumps(sc.controller.mpc),
             "--mpc-variant", sc.controller.mpc_variant,
-            "--port", str(port), "--mav-peer", str(mav_peer), "--key", str(key_file),
+            *(["--mav", mav] if mav else ["--port", str(port), "--mav-peer", str(mav_peer)]), *key_args,
             "--zenoh-connect", zep, "--state", str(out / "ground_state.json"), "--out", str(out),
             "--ready-file", str(out / "ground.ready")]
+    argv += ["--signing-epoch", repr(epoch)] if epoch is not None else []
     argv += ["--no-prediction"] * (not sc.controller.prediction)
     argv += ["--realtime-factor", str(factor)] if factor else []
     if sc.controller.name != "mpc":  # flown on board: the ground commands mask, target (and start), controller
@@ -334,13 +354,15 @@ def _ground_argv(sc: Scenario, out: Path, v, x0, x_ref, port: int, mav_peer: int
     return argv
 
 
-def _satellite_args(sc: Scenario, out: Path, can_pty: str, mav_peer: int, key_file: Path, c: int) -> list[str]:
+def _satellite_args(sc: Scenario, out: Path, can_pty: str, mav_peer: int, key_args: list[str], c: int,
+                    mav: str | None = None, epoch: float | None = None) -> list[str]:
     args = ["--vehicle", sc.vehicle, "--can", can_pty,
-            "--mav-peer", str(mav_peer), "--key", str(key_file), "--update-factor", str(c),
+            *(["--mav", mav] if mav else ["--mav-peer", str(mav_peer)]), *key_args, "--update-factor", str(c),
             "--link-timeout", str(sc.satellite.link_timeout_s), "--safe-mode", sc.satellite.safe_mode,
             "--out", str(out), "--ready-file", str(out / "sat.ready")]
     if sc.satellite.hold_periods:
         args += ["--hold-periods", str(sc.satellite.hold_periods)]
+    args += ["--signing-epoch", repr(epoch)] if epoch is not None else []
     return args
 
 
@@ -457,6 +479,7 @@ def summarize(sc: Scenario, out: Path, rec: Recorder, wall: float) -> dict:
         "events": [e for e in rec.events if e.get("type") not in ("alive",)][:50],
         "out": str(out),
     })
+    s.update(wiring.hardware_summary(sc, out, relay, float(tr["t"][-1]), wall))
     c = v.update_factor
     s["solver"]["deadline_s"] = c * v.period - sc.controller.margin_s
     (out / "summary.json").write_text(json.dumps(s, indent=1))

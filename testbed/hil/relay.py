@@ -25,7 +25,8 @@ import sys
 from pathlib import Path
 
 from protocol.bus import KEY_ALIVE, KEY_CLOCK, KEY_SYNC, open_zenoh, put_json
-from protocol.link_emulator import LinkConfig, LinkEmulator, LinkRelay, Outage
+from protocol.link_emulator import Direction, LinkConfig, LinkEmulator, LinkRelay, Outage
+from protocol.mavlink import MAVLINK_EPOCH_UNIX_S
 
 KEY_LINK_STATS = "tfr/link/stats"
 
@@ -43,9 +44,16 @@ def link_config(d: dict | None) -> LinkConfig:
 
 
 def run(up: LinkConfig, down: LinkConfig, seed: int, period: float, connect: list[str], peer_b: int | None,
-        out: Path | None, ready: Path | None) -> int:
+        out: Path | None, ready: Path | None, conn_a: str | None = None, conn_b: str | None = None,
+        observer: str | None = None, epoch_offset: int = 0, far_a: str | None = None,
+        far_b: str | None = None) -> int:
     emu = LinkEmulator(up, down, seed)
-    relay = LinkRelay(emu, peer_b=("127.0.0.1", peer_b) if peer_b else None)
+    # The ground reads only when its phase comes (after our sync): wait until its tty holds what we
+    # wrote. The satellite reads as soon as bytes come: a short wait only.
+    far = {Direction.UP: (far_b, 2.0), Direction.DOWN: (far_a, 0.003)}
+    relay = LinkRelay(emu, peer_b=("127.0.0.1", peer_b) if peer_b else None, conn_a=conn_a, conn_b=conn_b,
+                      observer=observer, epoch_offset=epoch_offset,
+                      far_ends={d: v for d, v in far.items() if v[0]})
     if ready:
         tmp = ready.with_suffix(".tmp")
         tmp.write_text(json.dumps({"port_a": relay.ports[0], "port_b": relay.ports[1], "pid": os.getpid()}))
@@ -73,13 +81,18 @@ def run(up: LinkConfig, down: LinkConfig, seed: int, period: float, connect: lis
             if ev.get("phase") != "cmd":
                 continue
             k = int(ev["k"])
+            wait_s = 2.0 if ev.get("mode", "lockstep") == "lockstep" else 0.25 * period
+            if relay.side_a.stream:  # the satellite's period-k frames (its k + 1-th heartbeat) are in
+                relay.wait_heartbeats(Direction.UP, k + 1, wait_s)
+            if relay.side_b.stream and k >= 1 and relay.heartbeats[Direction.DOWN] >= k - 1:
+                relay.wait_heartbeats(Direction.DOWN, k, wait_s)  # the ground's reply to phase k - 1
             relay.advance((k + 1) * period)
             put_json(z, KEY_SYNC.format(who="relay"), {"k": k})
             if k % 10 == 0:
                 stats = {"k": k, **emu.summary(), "undeliverable": relay.undeliverable}
                 put_json(z, KEY_LINK_STATS, stats)
     finally:
-        stats = {**emu.summary(), "undeliverable": relay.undeliverable}
+        stats = {**emu.summary(), "undeliverable": relay.undeliverable, "transport": relay.transport_stats()}
         if out:
             (out / "relay.json").write_text(json.dumps(stats, indent=1))
         token.undeclare()
@@ -98,12 +111,21 @@ def main(argv=None) -> int:
     ap.add_argument("--peer-b", type=int, help="ground station UDP port (default: learned)")
     ap.add_argument("--out", type=Path)
     ap.add_argument("--ready-file", type=Path)
+    ap.add_argument("--conn-a", help="satellite side as a connection string (default UDP on 127.0.0.1)")
+    ap.add_argument("--conn-b", help="ground side as a connection string (default UDP on 127.0.0.1)")
+    ap.add_argument("--far-a", help="serial radio: the tty end the satellite opened (socat pair), for FIONREAD")
+    ap.add_argument("--far-b", help="serial radio: the tty end the ground opened (socat pair), for FIONREAD")
+    ap.add_argument("--observer", help="connection string that gets a copy of every delivered frame (MAVProxy)")
+    ap.add_argument("--signing-epoch", type=float, default=None,
+                    help="Unix time [s] of sim t = 0 in the signing timestamps (as the two ends)")
     a = ap.parse_args(argv)
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     try:
         cfg = json.loads(a.config)
+        epoch = 0 if a.signing_epoch is None else round((a.signing_epoch - MAVLINK_EPOCH_UNIX_S) * 1e5)
         return run(link_config(cfg.get("up")), link_config(cfg.get("down")), a.seed, a.period, a.zenoh_connect,
-                   a.peer_b, a.out, a.ready_file)
+                   a.peer_b, a.out, a.ready_file, a.conn_a, a.conn_b, a.observer, epoch,
+                   a.far_a, a.far_b)
     except ValueError as e:
         print(f"tfr-hil relay: error: {e}", file=sys.stderr)
         return 2

@@ -42,6 +42,17 @@ Example (``scenarios/*.toml``; ``testbed/hil/default.toml`` = the embedded defau
     link_timeout_s = 3.0
     hold_periods = 8            # default 2 c
 
+    [can]                       # the CAN wiring
+    interface = "pty"           # the plant is the satellite's slcan adapter (default), or "canbus":
+    bitrate = 500000            #   tfr-hil canbus, plant / satellite / logger as nodes on their own ptys
+    echo = false                # canbus: nodes also receive their own frames
+
+    [radio]                     # the MAVLink wiring
+    transport = "udp"           # or "serial": socat pty pairs satellite <-> relay <-> ground
+    baud = 57600                # serial line rate [bit/s]
+    observer = ""               # connection string that gets every delivered frame (MAVProxy)
+    passphrase_file = ""        # link key = sha256(passphrase) (MAVProxy's); "" = a random key file
+
     [[events]]                  # orchestrator actions during the run
     type = "kill-ground"        # also: "inject" (Zenoh failure injection),
     at_s = 30.0                 #       "forge-schedule" (unsigned TFR_SCHEDULE),
@@ -63,6 +74,8 @@ SCENARIO_DIR = Path(__file__).resolve().parents[2] / "scenarios"
 CLOCK_MODES = ("lockstep", "paced", "realtime")
 EVENT_TYPES = ("kill-ground", "inject", "forge-schedule", "controller")
 FAILURE_MODES = ("stuck-off", "stuck-on", "degraded", "misaligned")
+CAN_WIRINGS = ("pty", "canbus")
+RADIO_TRANSPORTS = ("udp", "serial")
 """sim_plant.thrusters.FailureMode values (the plant's failure models)."""
 CONTROLLERS = ("mpc", "pd-mix", "pd-pinv", "pd-active-set", "pd-active-set-weighted", "piecewise")
 """HIL controllers: the ground MPC and the on-board ones (TFR_CONTROLLER, protocol/tfr.xml)."""
@@ -236,6 +249,50 @@ class SatelliteSpec:
                         "hold_periods": _integer(1, optional=True)})
 
 
+def _conn_or_empty(x):
+    from protocol.connection import parse_connection
+
+    _text(x)
+    if x:
+        parse_connection(x)
+    return x
+
+
+@dataclass(frozen=True)
+class CanSpec:
+    """interface: "pty" (the plant is the satellite's slcan adapter) or "canbus" (``tfr-hil canbus``:
+    plant, satellite and a logger as nodes, one slcan pty each; a board on a real adapter joins a
+    bus with ``tfr-hil plant --can-interface slcan --can-channel DEV``). bitrate [bit/s]. echo:
+    canbus nodes also receive their own frames."""
+
+    interface: str = "pty"
+    bitrate: int = 500_000
+    echo: bool = False
+
+    def __post_init__(self):
+        _checked(self, {"interface": _one_of(*CAN_WIRINGS), "bitrate": _integer(10_000, 1_000_000),
+                        "echo": _bool})
+
+
+@dataclass(frozen=True)
+class RadioSpec:
+    """transport: "udp" or "serial" (two socat pty pairs at ``baud`` [bit/s], the link emulator
+    between them). observer: connection string that gets a copy of every delivered frame
+    (MAVProxy). passphrase_file: derive the link key from this passphrase file (SHA-256, as
+    MAVProxy) instead of a random key file."""
+
+    transport: str = "udp"
+    baud: int = 57600
+    observer: str = ""
+    passphrase_file: str = ""
+
+    def __post_init__(self):
+        from protocol.connection import BAUDS
+
+        _checked(self, {"transport": _one_of(*RADIO_TRANSPORTS), "baud": _one_of(*BAUDS),
+                        "observer": _conn_or_empty, "passphrase_file": _text})
+
+
 @dataclass(frozen=True)
 class EventSpec:
     """type : "kill-ground" | "inject" | "forge-schedule" | "controller"; at_s : sim time [s].
@@ -272,6 +329,8 @@ class Scenario:
     link: dict = field(default_factory=dict)
     satellite: SatelliteSpec = field(default_factory=SatelliteSpec)
     events: tuple[EventSpec, ...] = ()
+    can: CanSpec = field(default_factory=CanSpec)
+    radio: RadioSpec = field(default_factory=RadioSpec)
     source: str = "<embedded default>"
 
     def __post_init__(self):
@@ -327,7 +386,8 @@ def _array(d: dict, key: str, where: str) -> list:
 def from_dict(d: dict, source: str = "<dict>") -> Scenario:
     """A Scenario from a parsed TOML table; ValueError "SOURCE: [where] key = value: must be ..." (one line)."""
     d = dict(d)
-    sub = {"clock": ClockSpec, "controller": ControllerSpec, "satellite": SatelliteSpec}
+    sub = {"clock": ClockSpec, "controller": ControllerSpec, "satellite": SatelliteSpec, "can": CanSpec,
+           "radio": RadioSpec}
     for key, cls in sub.items():
         if key in d:
             d[key] = _build(cls, d[key], f"{source}: [{key}]")
@@ -384,7 +444,16 @@ def with_overrides(s: Scenario, **kw) -> Scenario:
     if kw.get("mpc_variant") is not None:
         ctrl = replace(ctrl, mpc_variant=kw["mpc_variant"])
     sat = s.satellite if kw.get("satellite_kind") is None else replace(s.satellite, kind=kw["satellite_kind"])
-    return replace(s, clock=clock, controller=ctrl, satellite=sat, **top)
+    can = s.can
+    for key, name in (("can_interface", "interface"), ("can_bitrate", "bitrate")):
+        if kw.get(key) is not None:
+            can = replace(can, **{name: kw[key]})
+    radio = s.radio
+    for key, name in (("radio_transport", "transport"), ("baud", "baud"), ("observer", "observer"),
+                      ("passphrase_file", "passphrase_file")):
+        if kw.get(key) is not None:
+            radio = replace(radio, **{name: kw[key]})
+    return replace(s, clock=clock, controller=ctrl, satellite=sat, can=can, radio=radio, **top)
 
 
 def counterpart(src: str, dst: str, thruster: int) -> int:
