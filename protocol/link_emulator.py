@@ -28,15 +28,15 @@ from __future__ import annotations
 import argparse
 import enum
 import fcntl
-import os
-import termios
 import heapq
 import json
 import math
+import os
 import select
 import socket
 import struct
 import sys
+import termios
 import time
 from collections import deque
 from dataclasses import asdict, dataclass, field
