@@ -6,7 +6,10 @@ generated module under ``pymavlink.dialects.v20.tfr`` and then runs MAVProxy's o
 with ``--dialect tfr`` (MAVLink 2). Typical observer of a running link (the relay's
 ``--observer udpout:127.0.0.1:14550``), with the link's passphrase::
 
-    python -m protocol.mavproxy --master udpin:127.0.0.1:14550 --daemon --cmd "signing key PASSPHRASE"
+    python -m protocol.mavproxy --master udpin:127.0.0.1:14550 --cmd "set allow_unsigned 0; signing key PASSPHRASE"
+
+``set allow_unsigned 0`` matters: by default MAVProxy also accepts frames whose signature does not
+verify (pymavlink asks its allow-unsigned callback for those too).
 """
 
 from __future__ import annotations
@@ -25,6 +28,10 @@ def register_dialect() -> None:
     from protocol.mavlink import dialect
 
     mod = dialect()
+    # MAVProxy's signing module names two ardupilotmega / common ids in its allow-unsigned callback;
+    # the TFR dialect has neither message, so the ids only keep that callback from raising.
+    mod.__dict__.setdefault("MAVLINK_MSG_ID_RADIO", 166)
+    mod.__dict__.setdefault("MAVLINK_MSG_ID_RADIO_STATUS", 109)
     sys.modules["pymavlink.dialects.v20.tfr"] = mod
     v20.tfr = mod
     os.environ["MAVLINK20"] = "1"

@@ -39,6 +39,10 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ] || [ $built -eq 0 ]; then
   echo "$want" > "$stamp"
 fi
 
+# MAVProxy, the real MAVLink client of tests/test_mavproxy.py, without its GUI dependencies (vtk, opencv,
+# wx): headless it needs only pymavlink, pyserial and numpy, installed above with the project.
+.venv/bin/python -c 'import MAVProxy' >/dev/null 2>&1 || .venv/bin/python -m pip install -q --no-deps MAVProxy==1.8.75 >&2
+
 # Generated bindings (MAVLink Python/C, CAN C pack/unpack) from the one XML/DBC.
 if [ -f protocol/codegen.py ]; then .venv/bin/python -m protocol.codegen >&2; fi
 # The C firmware (gcc -Wall -Wextra -Werror).

@@ -148,11 +148,11 @@ def test_plant_with_a_bad_can_interface_exits_2_with_one_line():
 
 
 @pytest.mark.parametrize("d, match", [
-    ({"can": {"interface": "socketcan"}}, r"\[can\] interface must be one of"),
-    ({"can": {"bitrate": 5}}, r"\[can\] bitrate"),
-    ({"radio": {"transport": "carrier-pigeon"}}, r"\[radio\] transport"),
-    ({"radio": {"baud": 12345}}, r"\[radio\] baud"),
-    ({"radio": {"observer": "udpout:127.0.0.1"}}, "bad connection string"),
+    ({"can": {"interface": "socketcan"}}, r"\[can\] interface = 'socketcan': must be one of pty, canbus"),
+    ({"can": {"bitrate": 5}}, r"\[can\] bitrate = 5: must be an integer >= 10000"),
+    ({"radio": {"transport": "carrier-pigeon"}}, r"\[radio\] transport = 'carrier-pigeon': must be one of"),
+    ({"radio": {"baud": 12345}}, r"\[radio\] baud = 12345: must be one of 9600"),
+    ({"radio": {"observer": "udpout:127.0.0.1"}}, r"\[radio\] observer = .*bad connection string"),
     ({"radio": {"bogus": 1}}, "unknown keys"),
 ], ids=["can-interface", "can-bitrate", "transport", "baud", "observer", "unknown-key"])
 def test_bad_wiring_in_a_scenario_is_refused(d, match):
@@ -164,7 +164,7 @@ def test_run_with_a_bad_radio_flag_exits_2(tmp_path):
     res = subprocess.run([sys.executable, "-m", "testbed.cli", "run", "--radio", "serial", "--baud", "1234",
                           "--out", str(tmp_path)], capture_output=True, text=True, timeout=60)
     lines = res.stderr.strip().splitlines()
-    assert res.returncode == 2 and "[radio] baud must be one of" in lines[-1] and "Traceback" not in res.stderr
+    assert res.returncode == 2 and "baud = 1234: must be one of" in lines[-1] and "Traceback" not in res.stderr
 
 
 # ------------------------------------------------------------------ whole runs
@@ -212,3 +212,19 @@ def test_real_time_run_over_the_bus_reports_command_arrival(tmp_path):
     s = run_hil(sc, tmp_path)
     arr = s["can_bus"]["cmd_arrival_ms"]["satellite"]
     assert arr["n"] == 6 - s["watchdog_trips"] and arr["p50"] <= arr["p95"] <= arr["max"]
+
+
+def test_hardware_guide_can_table_is_generated_from_the_dbc(tmp_path, monkeypatch):
+    from protocol import boarddoc
+
+    assert boarddoc.main(["--check"]) == 0, "docs/hardware.md CAN table is stale: run python -m protocol.boarddoc"
+    import cantools
+
+    db = cantools.database.load_file(str(boarddoc.DBC_PATH))
+    text = boarddoc.DOC_PATH.read_text()
+    assert all(f"| 0x{m.frame_id:03X} | `{m.name}` |" in text for m in db.messages)
+    stale = tmp_path / "hardware.md"
+    stale.write_text(f"x\n{boarddoc.BEGIN}\n| old |\n{boarddoc.END}\ny\n")
+    monkeypatch.setattr(boarddoc, "DOC_PATH", stale)
+    assert boarddoc.main(["--check"]) == 1 and boarddoc.main([]) == 0 and boarddoc.main(["--check"]) == 0
+    assert stale.read_text().startswith("x\n") and stale.read_text().endswith("\ny\n")

@@ -163,8 +163,7 @@ def run_from_args(a) -> int:
     if (a.mav is None) == (a.mav_peer is None):
         raise ValueError("give exactly one of --mav CONN or --mav-peer PORT")
     if a.key is None and a.passphrase_file is None:  # as the C firmware (main.c)
-        raise ValueError("--key FILE (or --passphrase-file FILE) is required: the satellite never runs an "
-                         "unsigned link")
+        raise ValueError("--key FILE is required: the satellite never runs an unsigned link")
     key = load_signing_key(a.key, a.passphrase_file)
     if a.out:
         a.out.mkdir(parents=True, exist_ok=True)

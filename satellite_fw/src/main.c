@@ -179,8 +179,9 @@ static struct opts parse_args(int argc, char **argv)
     if (o.mav_peer) {
         o.mav_spec = (struct conn_spec){.kind = CONN_UDPOUT, .ip = {127, 0, 0, 1}, .port = (uint16_t)o.mav_peer};
     }
-    if (!o.key == !o.passphrase)
-        die("%s", "give exactly one of --key FILE or --passphrase-file FILE: the firmware never runs an unsigned link");
+    if (!o.key && !o.passphrase)
+        die("%s", "--key FILE is required: the firmware never runs an unsigned link (or --passphrase-file FILE)");
+    if (o.key && o.passphrase) die("%s", "give exactly one of --key FILE or --passphrase-file FILE");
     return o;
 }
 
