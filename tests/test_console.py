@@ -191,11 +191,6 @@ def test_live_actions_on_a_running_paced_loop(tmp_path):
         r = client.post("/api/action/mpc", json={}, headers=ok).json()
         assert r["status"] == "done", r
         _wait(lambda: sat_mode() == int(modes["MPC"]), 30, "the satellite back on ground schedules")
-        # a ground station without the on-board controller switch says so; nothing is faked
-        r = client.post("/api/action/controller", json={"controller": "piecewise"}, headers=ok).json()
-        assert r["status"] in ("unsupported", "done"), r
-        if r["status"] == "unsupported":
-            assert "not supported by this run" in r["result"]
         # pause: the plant holds its clock (no period runs), resume: it goes on
         r = client.post("/api/action/pause", json={}, headers=ok).json()
         assert r["status"] == "done", r
@@ -206,6 +201,12 @@ def test_live_actions_on_a_running_paced_loop(tmp_path):
         assert r["status"] == "done"
         lat["resume"] = r["latency_ms"]
         _wait(lambda: console.feed.vm.t_now > t_p, 10, "the clock to run again")
+        # switch to the on-board piecewise planner: the ground applies it, the satellite acknowledges
+        # the selection (TFR_COMMAND_ACK) and reports mode LOCAL
+        r = client.post("/api/action/controller", json={"controller": "piecewise"}, headers=ok).json()
+        assert r["status"] == "done" and "satellite: ACCEPTED controller PIECEWISE" in r["result"], r
+        lat["controller"] = r["latency_ms"]
+        _wait(lambda: sat_mode() == int(modes["LOCAL"]), 30, "the satellite flying its on-board controller")
         # between the plant's "paused" and "resumed" events no period ran: no clock or truth sample
         recs = console.feed.records
         i_p = next(i for i, x in enumerate(recs) if x["key"] == "tfr/plant/event" and x.get("type") == "paused")
@@ -217,8 +218,8 @@ def test_live_actions_on_a_running_paced_loop(tmp_path):
     assert not th.is_alive() and result, "the run did not finish"
     acts = [r for r in _timeline(out) if r["key"] == "tfr/console/action"]
     assert [a["status"] for a in acts[:4]] == ["forbidden", "forbidden", "bad-request", "bad-request"]
-    assert {a["action"] for a in acts if a["status"] == "done"} >= {"inject", "target", "failures", "safe", "mpc",
-                                                                    "pause", "resume"}
+    assert {a["action"] for a in acts if a["status"] == "done"} == {"inject", "target", "failures", "safe", "mpc",
+                                                                    "pause", "resume", "controller"}
     assert all("result" in a for a in acts)
     assert any(e.get("type") == "inject" and e.get("thruster") == 9 for e in result["events"])
     assert result["failed"] == [9]

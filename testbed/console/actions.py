@@ -46,6 +46,8 @@ class Outgoing:
     key: str
     payload: dict
     confirms: object  # callable(record) -> bool
+    followup: object = None
+    """callable(record) -> bool: a second confirmation awaited after a "done" (the satellite's ack)."""
 
 
 def _ids(v, what: str) -> list[int]:
@@ -91,7 +93,12 @@ def build(action: str, params: dict, aid: str) -> Outgoing:
         c = params.get("controller")
         if c not in CONTROLLERS:
             raise ValueError(f"controller must be one of {list(CONTROLLERS)}, got {c!r}")
-        return _gs("controller", {"controller": c}, aid)
+        # the ground station then commands the satellite (TFR_CONTROLLER_SELECT); its TFR_COMMAND_ACK
+        # comes back on tfr/gs/command naming the controller it now flies
+        wire = c.upper().replace("-", "_")
+        out = _gs("controller", {"controller": c}, aid)
+        return Outgoing(out.key, out.payload, out.confirms,
+                        lambda r: r["key"] == "tfr/gs/command" and r.get("controller") == wire)
     if action == "safe":
         return _gs("safe", {}, aid)
     if action == "mpc":
@@ -102,6 +109,15 @@ def build(action: str, params: dict, aid: str) -> Outgoing:
 
 
 ACTIONS = ("target", "inject", "failures", "controller", "safe", "mpc", "pause", "resume")
+
+
+def followup_verdict(reply: dict | None) -> tuple[str, str]:
+    """(status, text) of the second confirmation (None: it did not come in time)."""
+    if reply is None:
+        return "unconfirmed", "ground station accepted it; no acknowledgement from the satellite in time"
+    ok = reply.get("result") in ("ACCEPTED", "DUPLICATE")
+    return ("done" if ok else "rejected"), (f"satellite: {reply.get('result')} controller {reply.get('controller')}"
+                                            f" from period {reply.get('k_apply')}")
 
 
 def verdict(reply: dict) -> tuple[str, str]:

@@ -152,19 +152,35 @@ class Console:
             rec = self._record({**base, "id": aid, "status": "refused", "result": "no bus connection"})
             return JSONResponse(rec, status_code=503)
         fut = self.feed.wait_for(out.confirms)
+        fut2 = self.feed.wait_for(out.followup) if out.followup else None
         t0 = time.monotonic()
         self.bus.put(out.key, out.payload)
-        try:
-            reply = await asyncio.wait_for(fut, CONFIRM_TIMEOUT_S)
-            status, text = act.verdict(reply)
-        except TimeoutError:
-            self.feed.forget(fut)
-            reply, status = None, "timeout"
+        reply = await self._await(fut)
+        if reply is None:
+            status = "timeout"
             text = f"no confirmation on the bus within {CONFIRM_TIMEOUT_S:g} s (is the run still going?)"
+        else:
+            status, text = act.verdict(reply)
+        if fut2 is not None:
+            if status == "done":
+                reply2 = await self._await(fut2)
+                status, text2 = act.followup_verdict(reply2)
+                text = f"{text}; {text2}"
+                reply = reply2 or reply
+            else:
+                self.feed.forget(fut2)
         rec = self._record({**base, "id": aid, "sent": out.key, "status": status, "result": text,
                             "latency_ms": round((time.monotonic() - t0) * 1e3, 1),
                             "t_effect": None if reply is None else reply.get("ts")})
         return JSONResponse(rec)
+
+
+    async def _await(self, fut):
+        try:
+            return await asyncio.wait_for(fut, CONFIRM_TIMEOUT_S)
+        except TimeoutError:
+            self.feed.forget(fut)
+            return None
 
 
 class _ZenohBus:

@@ -258,7 +258,7 @@ function panels(v) {
   list($("events"), v.events.slice(-60).reverse().map(eventText));
   list($("actions"), v.actions.slice(-40).reverse().map((a) => [
     `t=${fmt(a.t, 0)} s ${a.action}: ${a.status}${a.latency_ms !== undefined ? ` in ${a.latency_ms} ms` : ""} \u2014 ${a.result}`,
-    a.status === "done" ? "good" : (a.status === "unsupported" ? "warn" : "bad")]));
+    a.status === "done" ? "good" : (["unsupported", "unconfirmed"].includes(a.status) ? "warn" : "bad")]));
   health(v);
 }
 
@@ -270,6 +270,7 @@ function eventText(e) {
     if (e.type === "paused" || e.type === "resumed") return [`${t}plant: clock ${e.type}`, "warn"];
     return [`${t}plant: ${e.type}${e.who ? " " + e.who : ""}${e.reason ? " \u2014 " + e.reason : ""}`, ""];
   }
+  if (e.key === "tfr/gs/command") return [`${t}satellite: command ${e.result}, controller ${e.controller} from period ${e.k_apply}`, e.result === "ACCEPTED" ? "good" : "warn"];
   if (e.type === "command") return [`${t}ground: command ${e.what} ${e.ok ? "applied" : "refused: " + e.error}`, e.ok ? "good" : "warn"];
   return [`${t}${e.key.split("/")[1]}: ${e.type || JSON.stringify(e).slice(0, 80)}`, ""];
 }
