@@ -14,6 +14,7 @@ import logging
 import time
 from dataclasses import dataclass, field
 from enum import Enum
+from functools import cached_property
 
 import numpy as np
 
@@ -159,12 +160,12 @@ class MPCProblem:
     def n_controls(self) -> int:
         return self.vehicle.n_pairs
 
-    @property
+    @cached_property
     def umax(self) -> float:
         """Scale of the decision variables [N]: z = U / umax."""
         return float(max(np.max(np.abs(self.lo)), np.max(np.abs(self.hi)), 1e-12))
 
-    @property
+    @cached_property
     def schedule(self) -> tuple[tuple[float, float], ...] | None:
         """Sub-step schedule of one prediction step (substep_schedule); None = averaged."""
         return substep_schedule(self.actuation, self.period, self.vehicle.window, self.step_periods,
@@ -179,13 +180,21 @@ class MPCProblem:
         return substep_schedule(self.actuation, self.period, self.vehicle.window, 1,
                                 max(1, self.substeps // self.step_periods))
 
+    @cached_property
+    def _model_constants(self) -> tuple:
+        """(sqrt Q, sqrt R, terminal rows) of ``model`` (the problem is immutable; read-only
+        arrays, shared by every model of this problem)."""
+        out = (np.sqrt(self.Q), np.sqrt(self.R), terminal_rows(self.vehicle.nx, self.terminal.value))
+        for a in out:
+            a.setflags(write=False)
+        return out
+
     def model(self, x0: np.ndarray, x_ref: np.ndarray) -> Model:
         x0 = self._state(x0, "x0")
         x_ref = self._state(x_ref, "reference")
+        sqrtQ, sqrtR, rows = self._model_constants
         return Model(self.params, self.step_length / self.substeps, self.substeps, self.horizon,
-                     np.sqrt(self.Q), np.sqrt(self.R), self.umax,
-                     terminal_rows(self.vehicle.nx, self.terminal.value), self.attitude_error, x0, x_ref,
-                     schedule=self.schedule)
+                     sqrtQ, sqrtR, self.umax, rows, self.attitude_error, x0, x_ref, schedule=self.schedule)
 
     def _state(self, x, name) -> np.ndarray:
         x = np.asarray(x, dtype=float).reshape(-1)
@@ -253,7 +262,7 @@ class MPCProblem:
         res = sqp(evaluate, z0, zlo, zhi, opts)
         its, qits = res.iterations, res.qp_iterations
         rng = None                        # seeded on first use (a Generator costs ~30 us a solve)
-        ropts = SQPOptions(**{**opts.__dict__, "max_iter": min(opts.max_iter, 40)})
+        ropts = None                      # the random restarts' options, built when one is needed
         # restart points: U = 0 first when the solve was warm-started (a shifted
         # warm start can sit in a poor basin; U = 0 is the thesis's cold start),
         # then seeded pseudo-random points in the box
@@ -266,6 +275,7 @@ class MPCProblem:
                 break
             if i >= len(starts) and rng is None:
                 rng = np.random.default_rng(12345)
+                ropts = SQPOptions(**{**opts.__dict__, "max_iter": min(opts.max_iter, 40)})
             zs = starts[i] if i < len(starts) else rng.uniform(zlo, zhi)
             cand = sqp(evaluate, zs, zlo, zhi, ropts if i >= len(starts) else opts)
             its, qits = its + cand.iterations, qits + cand.qp_iterations
