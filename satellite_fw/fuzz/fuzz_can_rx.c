@@ -7,10 +7,12 @@
  * update factor - 1, bit 4 the ground was heard at the first period, so a silent link later means
  * safe mode on the fuzzed states), then 11-byte records: id selector, flags, dlc, 8 data bytes.
  * flags: bit 4 a raw 11-bit id instead of one of the database's, (flags & 3) == 3 extended,
- * (flags & 12) == 12 remote, bit 6 dlc from the record (else 8).
- * Oracles: a frame is rejected (and counted) exactly when it is extended, remote, not 8 bytes or
- * of an id the firmware does not receive; a completed period has position, attitude and rate,
- * all finite; the THR_STATUS fault bits reach the loop (as in main.c); the on-times are finite,
+ * (flags & 12) == 12 remote, bit 6 dlc from the record (else 8). Selector 0xFF: a gyro burst, the
+ * vehicle's n_gyro SENS_RATE frames sub = 0..n_gyro-1 (the record's bytes, the sub field set and
+ * the rates varied per sample), as the plant sends them each period.
+ * Oracles: a frame is rejected (and counted) exactly when it is extended, remote, not 8 bytes, of
+ * an id the firmware does not receive, or a SENS_RATE after a sync whose sub is not below n_gyro;
+ * a completed period carries n_gyro gyro samples, everything finite; the THR_STATUS fault bits reach the loop (as in main.c); the on-times are finite,
  * within [0, window], 0 for failed thrusters; THR_CMD frames unpack to the period's k and to the
  * on-times (0.1 ms units); every transmitted frame formats as a LAWICEL line; every event formats
  * as a JSON line.
@@ -62,9 +64,11 @@ static void unpack_cmd(int fi, const struct tfr_can_frame *f, uint16_t *k16, uin
 static void check_period(struct loop *lp, const struct tfr_vehicle *v, const struct can_period *p, uint16_t fault_bits,
                          int n_heard)
 {
-    FUZZ_CHECK(p->have_pos && p->have_att && p->have_rate);
+    FUZZ_CHECK(p->have_rate && p->n_gyro == (v->n_gyro > 0 ? v->n_gyro : 1));
     for (int i = 0; i < 3; i++) FUZZ_CHECK(isfinite(p->pos[i]) && isfinite(p->w[i]));
     for (int i = 0; i < 4; i++) FUZZ_CHECK(isfinite(p->q[i]));
+    for (int j = 0; j < p->n_gyro; j++)
+        for (int i = 0; i < 3; i++) FUZZ_CHECK(isfinite(p->gyro[j][i]));
     struct loop_in in = {.k = p->k, .t = p->t, .fault_bits = fault_bits, .n_heard = n_heard};
     can_period_sample(v, p, &in.sample);
     static struct loop_out out;
@@ -110,7 +114,8 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     FUZZ_CHECK(loop_init(&lp, v, &lc) == 0);
     struct can_rx s;
     can_rx_init(&s);
-    int periods = 0;
+    s.n_gyro = v->n_gyro; /* as main.c */
+    int n_gyro = v->n_gyro > 0 ? v->n_gyro : 1, periods = 0;
     while (!fz_empty(&in)) {
         uint8_t sel = fz_u8(&in), flags = fz_u8(&in), dlc = fz_u8(&in);
         struct tfr_can_frame f = {0};
@@ -120,16 +125,28 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         f.rtr = (flags & 12) == 12;
         f.dlc = flags & 0x40 ? dlc % 16 : 8; /* a classic CAN dlc field holds 0..15 */
         fz_bytes(&in, f.data, 8);
-        uint32_t errors = s.rx_errors;
-        struct can_period p;
-        int rc = can_rx_push(&s, &f, &p);
-        bool valid = !f.ext && !f.rtr && f.dlc == 8 && is_rx_id(f.id);
-        FUZZ_CHECK(valid ? rc == 0 || rc == 1 : rc == -TFR_EPROTO);
-        FUZZ_CHECK(s.rx_errors == errors + (rc < 0));
-        if (rc == 1) {
-            FUZZ_CHECK(f.id == TFR_CAN_SENS_RATE_FRAME_ID);
-            check_period(&lp, v, &p, s.fault_bits, periods == 0 && (cfg & 0x10));
-            periods++;
+        bool burst = sel == 0xFF;
+        if (burst) f = (struct tfr_can_frame){.id = TFR_CAN_SENS_RATE_FRAME_ID, .dlc = 8, .data = {f.data[0],
+            f.data[1], f.data[2], f.data[3], f.data[4], f.data[5], f.data[6], f.data[7]}};
+        for (int j = 0; j < (burst ? n_gyro : 1); j++) {
+            if (burst) {
+                f.data[1] = (uint8_t)((f.data[1] & 0x07) | j << 3); /* SENS_RATE.sub: bits 11..15 */
+                f.data[2] = (uint8_t)(f.data[2] + j);
+            }
+            uint32_t errors = s.rx_errors;
+            bool synced = s.synced;
+            struct can_period p;
+            int rc = can_rx_push(&s, &f, &p);
+            int sub = f.data[1] >> 3;
+            bool valid = !f.ext && !f.rtr && f.dlc == 8 && is_rx_id(f.id) &&
+                         !(f.id == TFR_CAN_SENS_RATE_FRAME_ID && synced && sub >= n_gyro);
+            FUZZ_CHECK(valid ? rc == 0 || rc == 1 : rc == -TFR_EPROTO);
+            FUZZ_CHECK(s.rx_errors == errors + (rc < 0));
+            if (rc == 1) {
+                FUZZ_CHECK(f.id == TFR_CAN_SENS_RATE_FRAME_ID && sub == n_gyro - 1);
+                check_period(&lp, v, &p, s.fault_bits, periods == 0 && (cfg & 0x10));
+                periods++;
+            }
         }
     }
     return 0;

@@ -24,6 +24,10 @@ import numpy as np
 from protocol.can_bus import CanCodec, _lawicel_frame
 from protocol.mavlink import FrameEncoder, SigningConfig
 from protocol.messages import Layout, SatMode, Schedule, ScheduleAck, StateEstimate, Vehicle, encode_schedule
+from sim_plant.process import sensor_frames
+from sim_plant.sensors import Measurement
+from sim_plant.vehicle import Vehicle as PlantVehicle
+from sim_plant.vehicle import load_vehicle
 
 HERE = Path(__file__).resolve().parent
 CORPUS = HERE / "corpus"
@@ -84,19 +88,23 @@ def mav_seeds() -> dict[str, bytes]:
     }
 
 
-def can_period(codec: CanCodec, k: int, r: tuple[float, float, float], q: tuple[float, float, float, float],
-               fault_mask: int = 0) -> list:
-    t_us = k * 1_000_000
+def can_period(codec: CanCodec, vehicle: PlantVehicle, k: int, r: tuple[float, float, float],
+               q: tuple[float, float, float, float], fault_mask: int = 0, fix: bool = True) -> list:
+    """One period as the plant sends it: THR_STATUS, PLANT_HEARTBEAT, then sim_plant.process.sensor_frames
+    (PLANT_SYNC, the fix when ``fix``, the period's gyro samples SENS_RATE sub = 0..N-1)."""
+    n = vehicle.sensors.gyro_samples_per_period
+    t = float(k)
+    if vehicle.dof == 6:
+        pos, att, gyro = np.array(r), np.array(q), np.tile([0.01, -0.02, 0.005], (n, 1))
+    else:
+        pos, att, gyro = np.array(r[:2]), np.array([2 * math.atan2(q[2], q[3])]), np.full((n, 1), 0.005)
+    meas = Measurement(t, k, pos, att, gyro[-1], gyro=gyro, gyro_t=t - 1 + np.arange(1, n + 1) / n, fix=fix)
     return [
         codec.encode("THR_STATUS", {"k16": k, "open_mask": 0, "fault_mask": fault_mask, "tank_pct": 97.5,
                                     "watchdog": 0}),
         codec.encode("PLANT_HEARTBEAT", {"seq": k, "state": 1, "clock_mode": 0, "vehicle": 1, "watchdog": 0,
-                                         "time_ms": t_us // 1000}),
-        codec.encode("PLANT_SYNC", {"time_us": t_us, "k": k}),
-        codec.encode("SENS_POS", {"seq": k, "valid": 1, "r_x": r[0], "r_y": r[1], "r_z": r[2]}),
-        codec.encode("SENS_VEL", {"seq": k, "valid": 0, "v_x": 0, "v_y": 0, "v_z": 0}),
-        codec.encode("SENS_ATT", {"seq": k, "q1": q[0], "q2": q[1], "q3": q[2], "q4": q[3]}),
-        codec.encode("SENS_RATE", {"seq": k, "valid": 1, "w_x": 0.01, "w_y": -0.02, "w_z": 0.005}),
+                                         "time_ms": k * 1000}),
+        *sensor_frames(codec, vehicle, k, t, meas),
     ]
 
 
@@ -109,17 +117,19 @@ def can_seeds(codec: CanCodec) -> dict[str, bytes]:
             out += bytes([names[f.arbitration_id], 0, 8]) + bytes(f.data)
         return bytes(out)
 
+    six, three = load_vehicle("6dof"), load_vehicle("3dof")
     q45 = (math.sin(math.pi / 8), 0.0, 0.0, math.cos(math.pi / 8))
-    six = [f for k in range(3) for f in can_period(codec, k, (0.1, -0.2, 0.05), q45)]
-    three = [f for k in range(3) for f in can_period(codec, k, (0.3, 0.1, 0.0), (0, 0, 0.2, 0.98), 1 << 4)]
+    p6 = [f for k in range(2) for f in can_period(codec, six, k, (0.1, -0.2, 0.05), q45, fix=k == 0)]
+    p3 = [f for k in range(2) for f in can_period(codec, three, k, (0.3, 0.1, 0.0), (0, 0, 0.2, 0.98), 1 << 4)]
     # ground heard at the first period, then silent past the 3 s link timeout: safe mode (fallback)
-    safe = [f for k in (0, 1, 5, 6) for f in can_period(codec, k, (0.2, 0.0, -0.1), q45, 1 << 8)]
-    return {"periods_6dof": records(0x00, six), "periods_3dof_failed_5": records(0x01, three),
+    safe = [f for k in (0, 5) for f in can_period(codec, six, k, (0.2, 0.0, -0.1), q45, 1 << 8)]
+    return {"periods_6dof": records(0x00, p6), "periods_3dof_failed_5": records(0x01, p3),
             "safe_mode_6dof": records(0x10, safe)}
 
 
 def lawicel_seeds(codec: CanCodec) -> dict[str, bytes]:
-    lines = b"".join(_lawicel_frame(f) for f in can_period(codec, 3, (0.1, 0.2, 0.3), (0, 0, 0, 1)))
+    lines = b"".join(_lawicel_frame(f) for f in can_period(codec, load_vehicle("3dof"), 3, (0.1, 0.2, 0.3),
+                                                            (0, 0, 0, 1)))
     replies = b"\r\rz\r\aV1013\r" + b"t0108" + b"00" * 8 + b"\r"  # ok, ok, tx ack, error, version, frame
     odd = b"\nt12300\rT1FFFFFFF0\rr7FF8\rt8001\rt0102AB\r" + b"x" * 70 + b"\r\a"
     return {"period_lines": bytes([31]) + lines, "replies": bytes([0]) + replies,
