@@ -32,8 +32,6 @@ import can
 import cantools
 
 DBC_PATH = Path(__file__).resolve().parent / "tfr.dbc"
-ON_TIME_UNIT_S = 1e-4
-"""THR_CMD on-time resolution [s] (0.1 ms); range 0..409.5 ms."""
 
 
 class CanDecodeError(ValueError):

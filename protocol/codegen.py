@@ -93,6 +93,23 @@ def _stage_xml(dest: Path) -> Path:
     return dest / "tfr.xml"
 
 
+LIMIT_ARRAYS = {"TFR_REQUEST_ON_TIME_SLOTS": ("TFR_SCHEDULE_REQUEST", "on_time"),
+                "TFR_SCHEDULE_VALUES_PER_PART": ("TFR_SCHEDULE", "u")}
+"""TFR_*_LIMITS entries that are the length of a message array (kept equal by check_dialect)."""
+
+
+def _check_limits(xml) -> None:
+    """CodegenError unless each LIMIT_ARRAYS entry of the TFR_*_LIMITS enums equals its array's length."""
+    limits = {e.name: e.value for en in xml.enum if en.name.endswith("_LIMITS") for e in en.entry}
+    msgs = {m.name: m for m in xml.message}
+    for name, (msg, field) in LIMIT_ARRAYS.items():
+        if name not in limits:
+            raise CodegenError(f"the TFR_*_LIMITS enums lack {name}")
+        n = next(f.array_length for f in msgs[msg].fields if f.name == field)
+        if n != limits[name]:
+            raise CodegenError(f"{name} = {limits[name]} but {msg}.{field} holds {n} values")
+
+
 def check_dialect(xml_path: Path) -> list[MessageInfo]:
     """Parse the dialect with its includes; raise CodegenError on any violation.
 
@@ -125,6 +142,7 @@ def check_dialect(xml_path: Path) -> list[MessageInfo]:
                     f" MAVLink 2 allows at most {MAX_PAYLOAD}"
                 )
             if path == xml_path:
+                _check_limits(xml)
                 own.add(m.name)
                 if m.id <= 255:
                     raise CodegenError(f"TFR message {m.name} has id {m.id}; ids must be > 255 (MAVLink 2)")

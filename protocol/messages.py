@@ -21,16 +21,19 @@ import numpy as np
 
 from protocol.mavlink import dialect
 
-VALUES_PER_PART = 48
-MAX_STEPS = 20
-MAX_PARTS = 5
-MAX_PENDING = 8
+_D = dialect()
+# Sizes and units from protocol/tfr.xml (TFR_REQUEST_LIMITS, TFR_SCHEDULE_LIMITS): the one source
+# the C firmware compiles against too.
+VALUES_PER_PART = _D.TFR_SCHEDULE_VALUES_PER_PART
+MAX_STEPS = _D.TFR_SCHEDULE_MAX_STEPS
+MAX_PARTS = _D.TFR_SCHEDULE_MAX_PARTS
+MAX_PENDING = _D.TFR_SCHEDULE_MAX_PENDING
 """Partial schedules kept at once by the assembler."""
 STATE_LEN = 13
-ON_TIME_UNIT_S = 1e-4
-"""Unit of TFR_SCHEDULE_REQUEST.on_time [s] (0.1 ms)."""
+ON_TIME_UNIT_S = 1.0 / _D.TFR_ON_TIME_UNITS_PER_S
+"""Unit of TFR_SCHEDULE_REQUEST.on_time [s] (0.1 ms; the same double as 1e-4)."""
 ON_TIME_UNUSED = 0xFFFF
-REQUEST_ON_TIME_SLOTS = 48
+REQUEST_ON_TIME_SLOTS = _D.TFR_REQUEST_ON_TIME_SLOTS
 
 
 class Vehicle(enum.IntEnum):

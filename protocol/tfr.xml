@@ -34,6 +34,18 @@
   <version>3</version>
   <dialect>0</dialect>
   <enums>
+    <enum name="TFR_REQUEST_LIMITS">
+      <description>Sizes and units of TFR_SCHEDULE_REQUEST every implementation uses (the C firmware's constants and protocol/messages.py come from these entries; protocol/codegen.py checks the array length). A separate enum from TFR_SCHEDULE_LIMITS because mavgen refuses equal values in one enum.</description>
+      <entry value="48" name="TFR_REQUEST_ON_TIME_SLOTS"><description>Length of TFR_SCHEDULE_REQUEST.on_time: update_factor * n_thrusters must not exceed it.</description></entry>
+      <entry value="10000" name="TFR_ON_TIME_UNITS_PER_S"><description>TFR_SCHEDULE_REQUEST.on_time units per second (0.1 ms units).</description></entry>
+    </enum>
+    <enum name="TFR_SCHEDULE_LIMITS">
+      <description>Sizes of TFR_SCHEDULE and of the satellite's reassembly every implementation uses (as TFR_REQUEST_LIMITS).</description>
+      <entry value="48" name="TFR_SCHEDULE_VALUES_PER_PART"><description>Length of TFR_SCHEDULE.u.</description></entry>
+      <entry value="20" name="TFR_SCHEDULE_MAX_STEPS"><description>Largest TFR_SCHEDULE.n_steps a satellite accepts.</description></entry>
+      <entry value="5" name="TFR_SCHEDULE_MAX_PARTS"><description>Largest TFR_SCHEDULE.part_count a satellite accepts.</description></entry>
+      <entry value="8" name="TFR_SCHEDULE_MAX_PENDING"><description>Partial schedules a satellite keeps at once; a new id beyond that evicts the oldest as INCOMPLETE.</description></entry>
+    </enum>
     <enum name="TFR_VEHICLE">
       <description>Vehicle type; selects the state-vector layout and thruster count.</description>
       <entry value="0" name="TFR_VEHICLE_UNKNOWN"><description>Not set; messages with this value are rejected.</description></entry>

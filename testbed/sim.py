@@ -97,7 +97,8 @@ CONTROLLERS: dict[str, ControllerFactory] = {
 
 @dataclass
 class SimResult:
-    """Time series (t [s], truth X, commanded forces U per period) and the summary."""
+    """Time series (t [s], truth X, the controller's raw forces U per period before the safety mask)
+    and the summary."""
 
     t: np.ndarray
     X: np.ndarray
@@ -121,6 +122,7 @@ def run_sim(opts: SimOptions, progress: Callable[[int, int], None] | None = None
     n = int(round(opts.duration_s / v.period))
     ts, X, U = [plant.t], [plant.x.copy()], []
     Xe = []
+    masked = 0  # periods in which the safety mask zeroed a command to a known-failed thruster
     wall = time.perf_counter()
     x_est = plant.x.copy()
     kf = None
@@ -135,10 +137,13 @@ def run_sim(opts: SimOptions, progress: Callable[[int, int], None] | None = None
             told, mask = True, failed_mask
             ctrl = CONTROLLERS[opts.controller](v, mask, x_ref, opts)
         Xe.append(np.asarray(x_est, float).copy())
-        forces = np.asarray(ctrl.step(k, plant.t, x_est), float)
-        forces[mask] = 0.0
+        raw = np.asarray(ctrl.step(k, plant.t, x_est), float)
+        # the one safety mask (a valve driver's): a thruster the controller knows failed is never
+        # opened; counted when it has to act, so tests can assert on the controller's raw output
+        forces = np.where(mask, 0.0, raw)
+        masked += bool(np.any(raw[mask] != 0.0))
         res = plant.step(v.on_times(forces))
-        U.append(forces)
+        U.append(raw)
         ts.append(res.t)
         X.append(res.truth)
         if kf is None:
@@ -154,7 +159,7 @@ def run_sim(opts: SimOptions, progress: Callable[[int, int], None] | None = None
     s = summary(v, t, X, x_ref, plant.thrusters, opts.controller, list(opts.failed))
     s.update({"maneuver": opts.maneuver, "duration_s": opts.duration_s, "delay_periods": opts.delay_periods,
               "prediction": opts.prediction, "seed": opts.seed, "estimator": opts.estimator,
-              "failure_time_s": opts.failure_time_s,
+              "failure_time_s": opts.failure_time_s, "safety_mask_acted": masked,
               "noise": opts.noise, "truth_errors": opts.truth_errors,
               "estimate_rms": estimate_rms(v.dof, t, X, np.array(Xe)),
               "wall_time_s": round(wall, 3),

@@ -136,6 +136,7 @@ def test_ground_refuses_nan_request_and_answers_valid_one():
     out = gs.handle_request(req, 0.0)
     assert out.schedule.k_start == 2 and out.schedule.schedule_id == 1 and out.mask == [5]
     assert np.all(out.schedule.u[:, 1] >= 0)  # thruster 5 = pair 2 negative side: never commanded
+    assert gs.ctrl.records[-1].result.bound_excess <= 1e-12  # by the solver itself, before any clip
     assert gs.handle_request(req, 0.0) is None  # same request twice: answered once
     with pytest.raises(ValueError, match="commits 3 periods"):
         gs.handle_request(replace(req, k=4, on_time_s=np.zeros((3, 6))), 4.0)
@@ -209,6 +210,22 @@ def test_solver_status_goes_to_the_wire_from_the_status_enum():
     assert {s: wire_status(s, 0.0, 1e-6) for s in SQPStatus} == expect
     assert wire_status(SQPStatus.CONVERGED, 2e-3, 1e-6) is W.INFEASIBLE  # residual above 1e3 feas_tol
     assert wire_status(SQPStatus.MAX_ITER, 2e-3, 1e-6) is W.MAX_ITER
+
+
+def test_update_factor_comes_from_the_vehicle_description(tmp_path):
+    """Issue 11 item 10: c was written in eight places. A vehicle TOML with mpc_update_factor = 3: the MPC,
+    the ground station and the satellite twin all use c = 3."""
+    from groundstation.mpc.problem import MPCProblem
+    from sim_plant.vehicle import VEHICLE_DIR
+
+    p = tmp_path / "v.toml"
+    text = (VEHICLE_DIR / "sphere_3dof.toml").read_text()
+    p.write_text(text.replace("mpc_update_factor = 2", "mpc_update_factor = 3"))
+    v = load_vehicle(p)
+    assert v.update_factor == 3 and load_vehicle("3dof").update_factor == 2 and V6.update_factor == 4
+    assert MPCProblem.thesis(v).update_factor == 3
+    assert GroundStation(v, maneuver(3)[1]).c == 3
+    assert SatelliteLoop(v).c == 3 and SatelliteLoop(V6).c == 4
 
 
 def test_scenario_errors_are_clear(tmp_path):

@@ -32,13 +32,16 @@ def three_nopred():
 
 
 def _never_commands_failed(res, vehicle_mask_pairs):
+    """On the raw outputs (issue 11 item 7): every solve's controls inside the failure bounds before
+    problem.py's clip (bound_excess), the controller's forces before the loop's safety mask (res.U),
+    and the mask never had to act."""
     for rec in res.controller.records:
-        U = rec.result.U
-        assert np.all(np.isfinite(U))
-        assert np.all(U >= res.controller.problem.lo) and np.all(U <= res.controller.problem.hi)
+        assert np.all(np.isfinite(rec.result.U))
+        assert rec.result.bound_excess <= 1e-12
     forces = res.U
     for thr in vehicle_mask_pairs:
         assert np.all(forces[:, thr - 1] == 0.0)
+    assert res.summary["safety_mask_acted"] == 0
 
 
 def test_6dof_thr9_delay0_completes_and_never_fires_thruster_9(six_d0):
@@ -159,3 +162,4 @@ def test_tuned_keeps_near_feasible_best_guess_over_restart():
     assert res.cost == pytest.approx(alone.cost, rel=1e-12)
     assert max(errors(6, xx, x_ref)[1] for xx in res.X) <= 5.0
     assert np.all(res.U[:, 2] >= 0.0)                      # pair 3's negative side is thruster 9
+    assert res.bound_excess <= 1e-12                       # in the solver's raw output (issue 11 item 7)

@@ -17,6 +17,7 @@ def test_sim_runs_and_plots(controller, tmp_path, capsys):
     s = json.loads(capsys.readouterr().out)
     assert s["controller"] == controller and s["failed"] == [9] and len(s["thruster_on_time_s"]) == 12
     assert s["thruster_on_time_s"][8] == 0.0
+    assert s["safety_mask_acted"] == 0  # the controller itself never commanded thruster 9 (issue 11 item 7)
     for name in ("states.png", "thrusters.png"):
         p = tmp_path / name
         assert p.stat().st_size > 10_000 and p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

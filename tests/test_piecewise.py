@@ -23,7 +23,7 @@ def test_thruster_9_completes_and_never_fires_thruster_9():
     s = r.summary
     assert s["completed"] and s["completion_time_s"] <= 100.0
     assert s["thruster_on_time_s"][8] == 0.0 and s["thruster_fire_count"][8] == 0
-    assert np.all(r.U[:, 8] == 0.0)
+    assert np.all(r.U[:, 8] == 0.0) and s["safety_mask_acted"] == 0  # the planner's raw output
 
 
 def test_thruster_9_plan_is_the_thesis_sequence():

@@ -59,3 +59,44 @@ def test_generation_is_idempotent_and_complete():
                 "can/tfr_can.h", "can/tfr_can.c", "can/tfr_can_list.h"):
         assert (codegen.GEN_DIR / rel).is_file(), rel
     assert shutil.which("gcc"), "gcc is needed for the C round-trip tests"
+
+
+# ------------------------------------------------------------------ one source per fact (issue 11 item 10)
+ROOT = codegen.GEN_DIR.parents[1]
+
+
+def test_limit_that_disagrees_with_its_array_is_rejected(tmp_path):
+    staged = codegen._stage_xml(tmp_path)
+    staged.write_text(staged.read_text().replace('value="48" name="TFR_REQUEST_ON_TIME_SLOTS"',
+                                                 'value="40" name="TFR_REQUEST_ON_TIME_SLOTS"'))
+    with pytest.raises(codegen.CodegenError, match="TFR_REQUEST_ON_TIME_SLOTS = 40 but TFR_SCHEDULE_REQUEST.on_time"):
+        codegen.check_dialect(staged)
+
+
+def test_python_limits_are_the_dialect_enums():
+    from protocol import messages as m
+    from protocol.mavlink import dialect
+
+    d = dialect()
+    assert (m.VALUES_PER_PART, m.MAX_STEPS, m.MAX_PARTS, m.MAX_PENDING, m.REQUEST_ON_TIME_SLOTS) == (
+        d.TFR_SCHEDULE_VALUES_PER_PART, d.TFR_SCHEDULE_MAX_STEPS, d.TFR_SCHEDULE_MAX_PARTS,
+        d.TFR_SCHEDULE_MAX_PENDING, d.TFR_REQUEST_ON_TIME_SLOTS) == (48, 20, 5, 8, 48)
+    assert m.ON_TIME_UNIT_S == 1e-4 and d.TFR_ON_TIME_UNITS_PER_S == 10000
+
+
+def test_c_firmware_has_no_copied_limits_or_update_factor():
+    """The 48 slots, the 1e-4 s unit, the 20/5/8 schedule limits come from the generated tfr/mavlink.h,
+    the update factor c from the generated vehicle table (mpc_update_factor of the TOML)."""
+    import re
+
+    pats = [r"[<>]=? *48\b", r"\[48\]", r"\b48 */", r"\b1e-4\b", r"dof == 6 \? 4 : 2",
+            r"#define +(SCHED_(VALUES_PER_PART|MAX_STEPS|MAX_PARTS|MAX_PENDING)|LOOP_MAX_C) +\d"]
+    hits = []
+    for p in sorted((ROOT / "satellite_fw").glob("*/*.[ch]")):
+        if p.parent.name not in ("src", "include"):
+            continue
+        for n, line in enumerate(p.read_text().splitlines(), 1):
+            code = re.sub(r"/\*.*?\*/|//.*", "", line)
+            if any(re.search(q, code) for q in pats):
+                hits.append(f"{p.name}:{n}: {line.strip()}")
+    assert hits == []

@@ -66,6 +66,7 @@ def test_deadline_returns_in_bounds_best_guess():
     assert np.all(np.isfinite(res.U)) and np.all(np.isfinite(res.X))
     assert np.all(res.U >= pr.lo) and np.all(res.U <= pr.hi)
     assert res.U[:, 2].min() >= 0.0                     # thruster 9 (pair 3, negative side) never fires
+    assert res.bound_excess <= 1e-12                    # ... in the solver's raw output, not only after the clip
 
 
 # Best-known optima, docs/mpc-benchmark.md "Best-known optima" (CasADi + IPOPT).

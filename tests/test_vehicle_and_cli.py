@@ -61,6 +61,24 @@ def test_sim_json_contract():
         assert key in s
     assert len(s["thruster_on_time_s"]) == 12 and s["failed"] == [9]
     assert s["thruster_on_time_s"][8] == 0.0  # a failed-off thruster never opens
+    assert s["safety_mask_acted"] == 0  # ... because the controller never commanded it, not the mask
+
+
+def test_safety_mask_is_the_one_place_and_counts_when_it_acts(monkeypatch):
+    """Issue 11 item 7: a controller that commands the failed thruster at full force. The loop's one
+    safety mask keeps the valve shut and counts every period it had to act; SimResult.U keeps the
+    controller's raw command."""
+    from testbed import sim
+
+    class Reckless:
+        def step(self, k, t, x):
+            return np.full(12, 0.1)
+
+    monkeypatch.setitem(sim.CONTROLLERS, "pd-mix", lambda v, mask, x_ref, opts: Reckless())
+    r = sim.run_sim(sim.SimOptions(controller="pd-mix", failed=(9,), duration_s=10.0))
+    assert r.summary["safety_mask_acted"] == 10
+    assert np.all(r.U[:, 8] == 0.1) and r.summary["thruster_on_time_s"][8] == 0.0
+    assert r.summary["thruster_on_time_s"][0] == pytest.approx(10 * V6.window)
 
 
 def test_sim_bad_input_is_a_clear_error():

@@ -11,8 +11,9 @@ Every c control periods (period k with k % c == 0) the controller
    k+N+j*s .. k+N+(j+1)*s-1, s = step_periods), replacing what was there.
 
 With N = 0 this is the thesis's 6DOF simulation (solve and apply at once).
-``step`` returns per-thruster average forces [N] over period k; a failed
-thruster always gets exactly 0.
+``step`` returns per-thruster average forces [N] over period k: the schedule as
+solved, unmasked (the solver's bounds keep a failed thruster at 0; the offline
+loop's one safety mask counts any period where they did not).
 """
 
 from __future__ import annotations
@@ -177,10 +178,7 @@ class MPCController:
         if k % self.problem.update_factor == 0:
             self.solve_at(k, x)
         u = self._schedule.get(k, np.zeros(self.problem.n_controls))
-        u = np.clip(u, self.problem.lo, self.problem.hi)
-        forces = self.problem.vehicle.pairs_to_thrusters(u)
-        forces[self.mask] = 0.0
-        return forces
+        return self.problem.vehicle.pairs_to_thrusters(u)
 
     @property
     def predictions(self) -> list[tuple[np.ndarray, np.ndarray]]:

@@ -281,13 +281,16 @@ class MPCProblem:
             its, qits = its + cand.iterations, qits + cand.qp_iterations
             if self._rank(cand, cw) < self._rank(res, cw):
                 res = cand
+        raw = (res.x * s).reshape(P, m)  # the solver's own output, before the clip below
+        excess = float(max(np.max(np.tile(self.lo, (P, 1)) - raw, initial=0.0),
+                            np.max(raw - np.tile(self.hi, (P, 1)), initial=0.0)))
         z = np.clip(res.x, zlo, zhi)
         U = np.clip((z * s).reshape(P, m), self.lo, self.hi)
         r, _, c, _, X = mdl.evaluate(z, False)
         return MPCResult(status=res.status, U=U, X=X, cost=float(r @ r),
                          violation=float(np.max(np.abs(c), initial=0.0)), iterations=its,
                          wall_time=time.perf_counter() - t0, terminal_residual=c, qp_iterations=qits,
-                         warm_start_nonfinite=0 if warm_start is None else bad)
+                         warm_start_nonfinite=0 if warm_start is None else bad, bound_excess=excess)
 
 
 @dataclass
@@ -310,6 +313,9 @@ class MPCResult:
     qp_iterations: int = 0
     warm_start_nonfinite: int = 0
     """Non-finite warm-start entries replaced by 0 (also logged as a warning)."""
+    bound_excess: float = 0.0
+    """Largest amount [N] by which the solver's raw controls left [lo, hi] before U was clipped
+    (tests assert on it: U itself is always inside the bounds)."""
 
 
 __all__ = ["MPCProblem", "MPCResult", "Actuation", "substep_schedule", "TerminalKind", "AttitudeError",

@@ -27,13 +27,14 @@ module owns sockets), so the C firmware can mirror this file function by functio
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from protocol.mavlink import Reject, dialect
 from protocol.messages import (
     COMMAND_MSG_IDS,
+    REQUEST_ON_TIME_SLOTS,
     CommandResult,
     SatMode,
     ScheduleAck,
@@ -55,13 +56,14 @@ SCHEDULE_MSG_ID = 43702
 
 @dataclass(frozen=True)
 class SatelliteConfig:
-    """update_factor : c [periods] between requests (thesis 6DOF 4, 3DOF 2).
+    """update_factor : c [periods] between requests; None: the vehicle TOML's mpc_update_factor
+    (thesis 6DOF 4, 3DOF 2).
     link_timeout_s : no ground frame for this long [s sim] = link lost.
     hold_periods : longest a schedule is flown after its k_start [periods]
     (default 2 c). safe : safe-mode kind. health_every : TFR_THRUSTER_HEALTH
     period [periods]."""
 
-    update_factor: int = 4
+    update_factor: int | None = None
     link_timeout_s: float = 3.0
     hold_periods: int | None = None
     safe: SafeKind = SafeKind.FALLBACK
@@ -90,7 +92,9 @@ class StepOutput:
 
 class SatelliteLoop:
     def __init__(self, vehicle: Vehicle, cfg: SatelliteConfig = SatelliteConfig()):
-        if cfg.update_factor < 1 or cfg.update_factor * vehicle.n_thrusters > 48:
+        if cfg.update_factor is None:
+            cfg = replace(cfg, update_factor=vehicle.update_factor)
+        if cfg.update_factor < 1 or cfg.update_factor * vehicle.n_thrusters > REQUEST_ON_TIME_SLOTS:
             raise ValueError(f"update factor {cfg.update_factor} does not fit a request for {vehicle.name}")
         self.v, self.cfg = vehicle, cfg
         self.c = cfg.update_factor

@@ -33,7 +33,8 @@
 #include "sched_buf.h"
 #include "tfr/mavlink.h"
 
-#define LOOP_MAX_C 8          /**< c * n_thrusters <= 48 request slots */
+/** Largest c: c * n_thrusters <= TFR_REQUEST_ON_TIME_SLOTS (tfr.xml) for the 6-thruster 3DOF vehicle. */
+#define LOOP_MAX_C (TFR_REQUEST_ON_TIME_SLOTS / 6)
 #define LOOP_MAX_RX 64        /**< schedule parts handed in per period */
 #define LOOP_MAX_BAD 64       /**< refused frames handed in per period */
 #define LOOP_MAX_CMDS 16      /**< ground commands handed in per period */
@@ -105,7 +106,7 @@ struct loop_out {
 };
 
 struct loop_cfg {
-    int update_factor;        /**< c [periods] between requests (1 .. 48 / n_thrusters) */
+    int update_factor;        /**< c [periods] between requests (1 .. TFR_REQUEST_ON_TIME_SLOTS / n_thrusters) */
     double link_timeout_s;    /**< [s sim] */
     int hold_periods;         /**< 0: 2 c */
     enum safe_kind safe;
@@ -142,7 +143,7 @@ struct loop {
     struct loop_stats stats;
 };
 
-/** Initialise; -TFR_EINVAL if update_factor is outside 1..48/n_thrusters or LOOP_MAX_C. */
+/** Initialise; -TFR_EINVAL if update_factor is outside 1..TFR_REQUEST_ON_TIME_SLOTS/n_thrusters or LOOP_MAX_C. */
 int loop_init(struct loop *l, const struct tfr_vehicle *v, const struct loop_cfg *cfg);
 
 /** One period (see file comment). Returns 0 (out is always filled). */

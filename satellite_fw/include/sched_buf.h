@@ -25,10 +25,11 @@
 #include "tfr_err.h"
 #include "vehicle.h"
 
-#define SCHED_VALUES_PER_PART 48
-#define SCHED_MAX_STEPS 20
-#define SCHED_MAX_PARTS 5
-#define SCHED_MAX_PENDING 8
+/* Sizes from protocol/tfr.xml (TFR_SCHEDULE_LIMITS), generated into tfr/mavlink.h at build time. */
+#define SCHED_VALUES_PER_PART TFR_SCHEDULE_VALUES_PER_PART
+#define SCHED_MAX_STEPS TFR_SCHEDULE_MAX_STEPS
+#define SCHED_MAX_PARTS TFR_SCHEDULE_MAX_PARTS
+#define SCHED_MAX_PENDING TFR_SCHEDULE_MAX_PENDING
 #define SCHED_MAX_ACCEPTED 4
 #define SCHED_MAX_VALUES (SCHED_MAX_STEPS * TFR_MAX_THRUSTERS)
 

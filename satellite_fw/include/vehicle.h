@@ -34,6 +34,7 @@ struct tfr_vehicle {
     double on_time_quantum_s;
     double min_on_time_s;
     double u_max_n;              /**< largest average force per thruster: F_peak * window / T */
+    int update_factor;           /**< c: periods between MPC requests (mpc_update_factor of the TOML) */
     double direction[TFR_MAX_THRUSTERS][3];      /**< unit body force direction (3DOF: [x, y, 0]) */
     double torque_per_n_m[TFR_MAX_THRUSTERS][3]; /**< torque per newton (3DOF: [tau_z, 0, 0]) */
     int pair_pos[TFR_MAX_PAIRS], pair_neg[TFR_MAX_PAIRS];

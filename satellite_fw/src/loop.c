@@ -7,6 +7,9 @@
 
 #include "ontime.h"
 
+/* TFR_SCHEDULE_REQUEST.on_time unit [s]: 1 / TFR_ON_TIME_UNITS_PER_S (tfr.xml), the same double as 1e-4. */
+#define ON_TIME_UNIT_S (1.0 / TFR_ON_TIME_UNITS_PER_S)
+
 static const char *const mode_names[] = {"BOOT", "IDLE", "MPC", "SAFE_NULL", "SAFE_FALLBACK", "LOCAL"};
 
 const char *loop_mode_name(int mode) { return mode >= 0 && mode <= 5 ? mode_names[mode] : "?"; }
@@ -15,8 +18,8 @@ int loop_init(struct loop *l, const struct tfr_vehicle *v, const struct loop_cfg
 {
     if (l == NULL || v == NULL || cfg == NULL) return -TFR_EINVAL;
     int c = cfg->update_factor;
-    if (c < 1 || c > LOOP_MAX_C || c * v->n_thrusters > 48 || !(cfg->link_timeout_s >= 0) || cfg->hold_periods < 0 ||
-        cfg->health_every < 0)
+    if (c < 1 || c > LOOP_MAX_C || c * v->n_thrusters > TFR_REQUEST_ON_TIME_SLOTS || !(cfg->link_timeout_s >= 0) ||
+        cfg->hold_periods < 0 || cfg->health_every < 0)
         return -TFR_EINVAL;
     memset(l, 0, sizeof *l);
     l->v = v;
@@ -201,9 +204,9 @@ static void step_commit(struct loop *l, const struct loop_in *in, struct loop_ou
         r->time_us = time_us(in->t);
         r->k = (uint32_t)k;
         pad_state(v, x, r->x);
-        for (int s = 0; s < 48; s++) r->on_time[s] = UINT16_MAX;
+        for (int s = 0; s < TFR_REQUEST_ON_TIME_SLOTS; s++) r->on_time[s] = UINT16_MAX;
         for (int j = 0; j < l->c; j++)
-            for (int i = 0; i < n; i++) r->on_time[j * n + i] = (uint16_t)nearbyint(l->committed[j][i] / 1e-4);
+            for (int i = 0; i < n; i++) r->on_time[j * n + i] = (uint16_t)nearbyint(l->committed[j][i] / ON_TIME_UNIT_S);
         r->failure_mask = l->failed;
         r->vehicle = (uint8_t)v->wire_vehicle;
         r->update_factor = (uint8_t)l->c;

@@ -417,7 +417,7 @@ int main(int argc, char **argv)
     a->o = parse_args(argc, argv);
     a->v = vehicle_find(a->o.vehicle);
     if (!a->v) die("unknown vehicle '%s': choose 3dof or 6dof (built from sim_plant/vehicles/ TOML files)", a->o.vehicle);
-    struct loop_cfg cfg = {.update_factor = a->o.update_factor ? a->o.update_factor : (a->v->dof == 6 ? 4 : 2),
+    struct loop_cfg cfg = {.update_factor = a->o.update_factor ? a->o.update_factor : a->v->update_factor,
                            .link_timeout_s = a->o.link_timeout, .hold_periods = a->o.hold_periods,
                            .safe = a->o.safe, .health_every = 10};
     if (loop_init(&a->loop, a->v, &cfg) != 0) {

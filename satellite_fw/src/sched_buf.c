@@ -15,7 +15,9 @@ _Static_assert((int)TFR_ESCHED_LATE == (int)TFR_SCHEDULE_LATE && (int)TFR_ESCHED
                    (int)TFR_ESCHED_DUPLICATE == (int)TFR_SCHEDULE_DUPLICATE && (int)TFR_ESCHED_STALE == (int)TFR_SCHEDULE_STALE,
                "verdict codes must equal TFR_SCHEDULE_RESULT of protocol/tfr.xml");
 _Static_assert(SCHED_VALUES_PER_PART == sizeof(((mavlink_tfr_schedule_t *)0)->u) / sizeof(float),
-               "TFR_SCHEDULE.u holds 48 values");
+               "TFR_SCHEDULE.u holds TFR_SCHEDULE_VALUES_PER_PART values (tfr.xml)");
+_Static_assert(TFR_REQUEST_ON_TIME_SLOTS == sizeof(((mavlink_tfr_schedule_request_t *)0)->on_time) / sizeof(uint16_t),
+               "TFR_SCHEDULE_REQUEST.on_time holds TFR_REQUEST_ON_TIME_SLOTS values (tfr.xml)");
 
 static const char *const result_names[TFR_SCHED_N_RESULTS] = {
     "ACCEPTED", "LATE", "INCOMPLETE", "MALFORMED", "NAN", "OVERSIZE", "FAILED_THRUSTER",

@@ -59,7 +59,7 @@ def vehicle_c(name: str) -> str:
         .mass_kg = {_f(v.mass)}, .inertia_kg_m2 = {_row(v.inertia)},
         .period_s = {_f(v.period)}, .window_s = {_f(v.window)}, .peak_thrust_n = {_f(v.peak_thrust)},
         .on_time_quantum_s = {_f(v.on_time_quantum)}, .min_on_time_s = {_f(v.min_on_time)},
-        .u_max_n = {_f(v.u_pair_max)},
+        .u_max_n = {_f(v.u_pair_max)}, .update_factor = {v.update_factor},
         .direction = {{
         {dirs}}},
         .torque_per_n_m = {{
