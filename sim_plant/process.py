@@ -54,6 +54,7 @@ from protocol.bus import (
     KEY_CLOCK,
     KEY_CONTROL,
     KEY_EVENT,
+    KEY_EVENT_DONE,
     KEY_INJECT,
     KEY_SYNC,
     KEY_TRUTH,
@@ -127,6 +128,11 @@ class PlantProcessConfig:
     require : participants (e.g. "relay", "ground") whose liveliness tokens must be
     seen before period 0, so no run starts without them (any clock mode);
     join_timeout_s : wall limit for that [s]; LockstepTimeout names the missing ones.
+    events : scheduled events {"type", "at_s", ...}, executed by the clock owner at their sim time
+    (``PlantProcess._scheduled``): "inject" (a failure {"thruster", "mode", "thrust_factor"}) is
+    injected with start time exactly at_s; any other type is an orchestrator action (kill or restart
+    the ground, forge a schedule): announced at the first period boundary at or after at_s, and in
+    lockstep the clock waits (cmd_timeout_s) until the orchestrator says it is done.
     """
 
     vehicle: str = "6dof"
@@ -147,8 +153,19 @@ class PlantProcessConfig:
     can_interface: str = "pty"
     can_channel: str | None = None
     can_bitrate: int = 500_000
+    events: list[dict] = field(default_factory=list)
 
     def __post_init__(self):
+        for i, ev in enumerate(self.events):
+            at = ev.get("at_s") if isinstance(ev, dict) else None
+            if isinstance(at, bool) or not isinstance(at, int | float) or not (np.isfinite(at) and at >= 0):
+                raise ValueError(f"event #{i + 1} {ev!r}: needs a finite at_s >= 0 [s sim]")
+            if ev.get("type") == "inject":  # checked now, not when it is due
+                try:
+                    ThrusterFailure(int(ev["thruster"]), ev.get("mode", "stuck-off"), float(at),
+                                    float(ev.get("thrust_factor", 1.0)))
+                except (KeyError, TypeError, ValueError) as e:
+                    raise ValueError(f"event #{i + 1} {ev!r}: not a valid failure ({e})") from None
         unknown = set(self.require) - set(PARTICIPANTS)
         if unknown:
             raise ValueError(f"unknown participants {sorted(unknown)}: choose from {list(PARTICIPANTS)}")
@@ -169,6 +186,10 @@ class PlantProcess:
                                                    truth_errors=cfg.truth_errors))
         for fl in cfg.failures:
             self.plant.inject(fl)
+        for ev in cfg.events:  # a scheduled failure is in the thruster model from the start, active from at_s
+            if ev.get("type") == "inject":
+                self.plant.inject(ThrusterFailure(int(ev["thruster"]), ev.get("mode", "stuck-off"),
+                                                  float(ev["at_s"]), float(ev.get("thrust_factor", 1.0))))
         from protocol.can_bus import CanCodec, open_plant_can
         from protocol.logs import CanLogWriter
 
@@ -186,6 +207,8 @@ class PlantProcess:
         self._inject_q: list[dict] = []
         self._control_q: list[dict] = []
         self.paused_s = 0.0
+        self._events_done: set[int] = set()
+        self._events_left = sorted(range(len(cfg.events)), key=lambda i: cfg.events[i]["at_s"])
         self._done: dict[str, int] = {w: -1 for w in PARTICIPANTS}
         self._alive: dict[str, bool] = {w: False for w in PARTICIPANTS}
         self._seen: dict[str, bool] = {w: False for w in PARTICIPANTS}
@@ -247,6 +270,15 @@ class PlantProcess:
                   "vehicle": 1 if self.v.dof == 6 else 2, "watchdog": 0, "time_ms": round(t * 1e3) % 2**32}
             self._send([self.codec.encode("PLANT_HEARTBEAT", hb, t)])
 
+    def _on_event_done(self, sample):
+        try:
+            i = int(json.loads(sample.payload.to_bytes())["index"])
+        except (ValueError, KeyError, TypeError):
+            return
+        with self._cond:
+            self._events_done.add(i)
+            self._cond.notify_all()
+
     def _on_sync(self, sample):
         who = str(sample.key_expr).rsplit("/", 1)[-1]
         try:
@@ -281,6 +313,7 @@ class PlantProcess:
         self._subs = [
             self.z.declare_subscriber(KEY_INJECT, self._on_inject),
             self.z.declare_subscriber(KEY_CONTROL, self._on_control),
+            self.z.declare_subscriber(KEY_EVENT_DONE, self._on_event_done),
             self.z.declare_subscriber(KEY_SYNC.format(who="*"), self._on_sync),
             self.z.liveliness().declare_subscriber(KEY_ALIVE.format(who="*"), self._on_alive, history=True),
         ]
@@ -321,6 +354,37 @@ class PlantProcess:
                 continue
             self._event({"type": "inject", "thruster": fl.thruster, "mode": fl.mode.value,
                          "start_time_s": fl.start_time_s, "id": d.get("id")})
+
+    def _scheduled(self, t: float) -> None:
+        """Execute the scheduled events due in the period starting at t (the plant owns the clock, so
+        an event at_s = 10.0 happens at sim time 10.0, not when some observer notices the time)."""
+        T = self.v.period
+        while self._events_left:
+            i = self._events_left[0]
+            ev = self.cfg.events[i]
+            at = float(ev["at_s"])
+            if ev.get("type") == "inject":  # in the model since __init__: announce it in its period
+                if at >= t + T - 1e-9:
+                    return
+                self._event({"type": "inject", "thruster": int(ev["thruster"]), "mode": ev.get("mode", "stuck-off"),
+                             "start_time_s": at, "scheduled": True})
+            else:
+                if at > t + 1e-9:
+                    return
+                self._event({"type": "scheduled", "index": i, "what": ev.get("type"), "at_s": at, "t": t})
+                if self.cfg.clock is ClockMode.LOCKSTEP:
+                    self._wait_event_done(i, t)
+            self._events_left.pop(0)
+
+    def _wait_event_done(self, i: int, t: float) -> None:
+        deadline = time.monotonic() + self.cfg.cmd_timeout_s
+        with self._cond:
+            while i not in self._events_done:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise LockstepTimeout(f"lockstep: scheduled event #{i + 1} {self.cfg.events[i]} at t = {t:g} s "
+                                          f"not executed by the orchestrator within {self.cfg.cmd_timeout_s:g} s wall")
+                self._cond.wait(min(left, 0.2))
 
     def _fault_mask(self, t: float) -> int:
         m = 0
@@ -394,6 +458,8 @@ class PlantProcess:
         cfg, v, p = self.cfg, self.v, self.plant
         n = int(round(cfg.duration_s / v.period))
         self._subscribe()
+        if self.z is None and any(ev.get("type") != "inject" for ev in cfg.events):
+            raise ValueError("scheduled orchestrator events need a Zenoh session (--zenoh-connect)")
         if self.cfg.require:
             if self.z is None:
                 raise ValueError("require needs a Zenoh session (participants join over Zenoh)")
@@ -410,6 +476,7 @@ class PlantProcess:
                     held = self._hold(k, t)
                     wall0 += held
                     self.paused_s += held
+                self._scheduled(t)
                 self._apply_injections(t)
                 if self.z is not None:
                     put_json(self.z, KEY_CLOCK, {"k": k, "t": t, "phase": "tick", "mode": cfg.clock.value})
@@ -505,6 +572,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "socketcan, virtual, ...")
     p.add_argument("--can-channel", default=None, help="python-can channel, e.g. /dev/ttyACM0, can0")
     p.add_argument("--can-bitrate", type=int, default=500_000, help="CAN bit rate [bit/s]")
+    p.add_argument("--event", action="append", default=[], metavar="JSON",
+                   help='scheduled event at its exact sim time, e.g. \'{"type": "inject", "at_s": 10, '
+                        '"thruster": 9}\' (repeatable; other types wait for the orchestrator in lockstep)')
 
 
 def run_from_args(a) -> int:
@@ -515,7 +585,8 @@ def run_from_args(a) -> int:
                              truth_errors=a.truth_errors, clock=ClockMode(a.clock), factor=a.factor,
                              failures=fails, cmd_timeout_s=a.cmd_timeout, out_dir=a.out,
                              require=a.require, join_timeout_s=a.join_timeout, can_interface=a.can_interface,
-                             can_channel=a.can_channel, can_bitrate=a.can_bitrate)
+                             can_channel=a.can_channel, can_bitrate=a.can_bitrate,
+                             events=[json.loads(s) for s in a.event])
     session = open_zenoh(a.zenoh_connect, a.zenoh_listen) if (a.zenoh_connect or a.zenoh_listen) else None
     proc = None
     try:

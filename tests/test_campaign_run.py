@@ -82,7 +82,11 @@ def test_ctrl_c_stops_cleanly_and_keeps_what_is_done(tmp_path):
             p.wait()
     assert p.returncode == 130, err
     summary = json.loads(out)
-    assert summary["interrupted"] and 0 < summary["runs"]["ran"] < 56 and "resume" in err
+    # every double and triple on both maneuvers: 2 x (66 + 220) = 572 runs, far more than fit between the
+    # first record and the SIGINT, so the interruption always lands mid-campaign (the 56-run class
+    # campaign this test used could finish first under load)
+    assert summary["runs"]["planned"] == 572
+    assert summary["interrupted"] and 0 < summary["runs"]["ran"] < 572 and "resume" in err
     kept = load_records(tmp_path)
     assert len(kept) == summary["runs"]["ran"] and all(r["status"] == "ok" for r in kept)
 

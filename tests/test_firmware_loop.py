@@ -87,8 +87,8 @@ def test_link_outage_safe_mode_and_recovery_matches_emulated(tmp_path):
 
 
 def test_forged_unsigned_schedule_is_rejected_by_firmware(tmp_path):
-    # The orchestrator fires events off its Zenoh recorder, which can lag the plant by ~2 s wall (~20 s sim
-    # of a 3DOF lockstep run): forge early, fly on long enough for the nack to reach the ground.
+    # The plant announces the event at t = 5 s and holds the lockstep clock until the forgery is sent;
+    # fly on long enough for the nack to reach the ground.
     sc = replace(THREE, duration_s=50.0, events=(EventSpec("forge-schedule", 5.0),),
                  satellite=replace(THREE.satellite, kind="firmware"))
     s = run_hil(sc, tmp_path)

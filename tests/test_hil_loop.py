@@ -102,6 +102,9 @@ def test_ground_station_killed_and_restarted(tmp_path):
     ks = [d["request_k"] for d in solves]
     assert ks == sorted(ks) and any(k >= 32 for k in ks)  # answers again after the restart
     assert "resumed after request" in (tmp_path / "logs" / "ground.log").read_text()
+    # executed at their sim times (issue 11 item 11: the plant announces them and holds the clock)
+    assert [(e["type"], e["t"]) for e in s["events"] if e["type"].startswith("orchestrator:")] == [
+        ("orchestrator:kill-ground", 20.0), ("orchestrator:restart-ground", 30.0)]
     assert s["satellite_stats"]["safe_entries"] >= 1
     assert s["completed"], s
 
@@ -125,12 +128,22 @@ def test_forged_unsigned_schedule_is_rejected(tmp_path):
     assert s["max_rate_deg_s"] < 10.0  # the full-thrust forgery never flew
 
 
-def test_failure_injected_over_zenoh_reaches_mpc_within_one_request_cycle(tmp_path):
-    sc = replace(SIX, duration_s=40.0, failures=(), events=(EventSpec("inject", 10.0, thruster=9),))
+def test_failure_scheduled_at_10_s_starts_at_10_s_and_reaches_mpc_within_one_request_cycle(tmp_path):
+    """Issue 11 item 11: scenarios/inject_midrun.toml schedules thruster 9 at 10.0 s; the orchestrator
+    fired it off the recorder's lagging sim time and it started at 11.0 s. The plant (clock owner)
+    executes it: it starts at exactly 10.0 s."""
+    sc = scn.load(scn.SCENARIO_DIR / "inject_midrun.toml")
+    assert [(e.type, e.at_s, e.thruster) for e in sc.events] == [("inject", 10.0, 9)]
+    sc = replace(sc, duration_s=40.0)
     s = run_hil(sc, tmp_path)
     inj = [e for e in _timeline(tmp_path, "tfr/plant/event") if e["type"] == "inject"]
     assert len(inj) == 1
     t_f = inj[0]["start_time_s"]
+    assert t_f == 10.0 and inj[0]["t"] == 10.0  # injected at the start of the period containing 10.0 s
+    plant = json.loads((tmp_path / "plant.json").read_text())
+    assert plant["failures"] == [{"thruster": 9, "mode": "stuck-off", "start_time_s": 10.0}]
+    masks = {round(d["t"], 6): d["fault_mask"] for d in _timeline(tmp_path, "tfr/plant/truth")}
+    assert masks[10.0] == 1 << 8 and masks[9.0] == 0  # THR_STATUS reports it from period 10 on
     first = min(d["request_k"] for d in _timeline(tmp_path, "tfr/gs/solver") if 9 in d["mask"])
     assert t_f <= first <= np.ceil(t_f) + 4  # within one request cycle (c = 4 periods)
     assert s["failed"] == [9]

@@ -148,6 +148,7 @@ class Recorder:
         self.plans: list[dict] = []
         self.link: dict = {}
         self.events: list[dict] = []
+        self.scheduled: list[dict] = []
         self.t_sim = 0.0
         self.on_truth = on_truth
         self.sub = session.declare_subscriber("tfr/**", self._cb)
@@ -170,6 +171,8 @@ class Recorder:
                 self.link = d
             elif key in ("tfr/plant/event", "tfr/gs/event"):
                 self.events.append(d)
+                if key == "tfr/plant/event" and d.get("type") == "scheduled":
+                    self.scheduled.append(d)  # executed by the supervisor, acknowledged to the plant
         if key == "tfr/plant/truth":
             self.t_sim = float(d["t"])
             if self.on_truth:
@@ -330,6 +333,8 @@ def _plant_argv(sc: Scenario, out: Path, x0, zep: str) -> list[str]:
     for f in sc.failures:
         argv += ["--failure", json.dumps({"thruster": f.thruster, "mode": f.mode,
                                           "start_time_s": f.start_time_s, "thrust_factor": f.thrust_factor})]
+    for ev in plant_events(sc):
+        argv += ["--event", json.dumps(ev)]
     return argv
 
 
@@ -366,35 +371,55 @@ def _satellite_args(sc: Scenario, out: Path, can_pty: str, mav_peer: int, key_ar
     return args
 
 
+def plant_events(sc: Scenario) -> list[dict]:
+    """The scenario's events as the plant executes them at their sim time (sim_plant.process:
+    PlantProcessConfig.events): an injection is the plant's own; the others are announced by the plant
+    and executed here (``_supervise``). A kill-ground with restart adds a restart-ground at at_s + down_s."""
+    out = []
+    for ev in sc.events:
+        if ev.type == "inject":
+            out.append({"type": "inject", "at_s": ev.at_s, "thruster": ev.thruster, "mode": ev.mode})
+        elif ev.type == "controller":
+            out.append({"type": "controller", "at_s": ev.at_s, "controller": ev.controller})
+        else:
+            out.append({"type": ev.type, "at_s": ev.at_s})
+            if ev.type == "kill-ground" and ev.restart:
+                out.append({"type": "restart-ground", "at_s": ev.at_s + ev.down_s})
+    return out
+
+
 def _supervise(sc: Scenario, pg: ProcessGroup, rec: Recorder, z, gs_cmd, sat_port: int, v, c: int,
                wall_timeout_s: float, out: Path) -> float:
-    """Watch the run until the plant exits: fire the scenario's events, restart a killed ground
-    station when its event says so, stop on any process that dies unplanned (``_check_alive``) or
-    the wall limit. Returns the wall time [s] of the flight."""
-    from protocol.bus import KEY_INJECT, put_json
+    """Watch the run until the plant exits: execute the events the plant announces at their sim time
+    (kill / restart the ground, forge a schedule; the lockstep plant waits until each is done), stop on
+    any process that dies unplanned (``_check_alive``) or the wall limit. Returns the flight's wall time [s]."""
+    from protocol.bus import KEY_EVENT_DONE, put_json
 
     started = wall0 = time.monotonic()
-    fired: set[int] = set()
+    events = plant_events(sc)
     killed: set[str] = set()  # children stopped on purpose by a scenario event
-    restarts: list[float] = []
     plant_p = pg.children["plant"].proc
     while plant_p.poll() is None:
-        time.sleep(0.02)
+        time.sleep(0.01)
         t = rec.t_sim
-        for i, ev in enumerate(sc.events):
-            if i in fired or t < ev.at_s:
-                continue
-            fired.add(i)
-            _fire(ev, pg, gs_cmd, z, sat_port, v, int(t / v.period) + c, KEY_INJECT, put_json, rec)
-            if ev.type == "kill-ground":
+        while rec.scheduled:
+            d = rec.scheduled.pop(0)
+            i = int(d["index"])
+            what = events[i]["type"]
+            rec.events.append({"type": f"orchestrator:{what}", "t": float(d["t"])})
+            if what == "kill-ground":
+                pg.stop("ground", signal.SIGKILL, 2.0)
+                (out / "ground.ready").unlink(missing_ok=True)
                 killed.add("ground")
-                if ev.restart:
-                    restarts.append(ev.at_s + ev.down_s)
-        if restarts and t >= restarts[0]:
-            restarts.pop(0)
-            rec.events.append({"type": "orchestrator:restart-ground", "t": t})
-            pg.start("ground", gs_cmd)
-            killed.discard("ground")
+            elif what == "restart-ground":
+                pg.start("ground", gs_cmd)
+                _wait_file(out / "ground.ready", pg, "ground")
+                killed.discard("ground")
+            elif what == "forge-schedule":
+                _forge_unsigned_schedule(sat_port, v, int(round(float(d["t"]) / v.period)) + c)
+            elif what == "controller":  # groundstation.daemon KEY_CMD
+                put_json(z, "tfr/gs/cmd/controller", {"controller": events[i]["controller"]})
+            put_json(z, KEY_EVENT_DONE, {"index": i})
         _check_alive(pg, killed, plant_p, out, t)
         if time.monotonic() - started > wall_timeout_s:
             raise HilError(f"run exceeded {wall_timeout_s:g} s wall at t = {t:g} s")
@@ -415,19 +440,6 @@ def _check_alive(pg: ProcessGroup, killed: set[str], plant_p, out: Path, t: floa
             return
         raise HilError(f"{name} exited unexpectedly (code {pg.children[name].proc.returncode}) at t = {t:g} s "
                        f"sim:\n{pg.tail(name)}")
-
-
-def _fire(ev, pg, gs_cmd, z, sat_port, v, k_next, key_inject, put_json, rec) -> None:
-    rec.events.append({"type": f"orchestrator:{ev.type}", "t": rec.t_sim})
-    if ev.type == "kill-ground":
-        pg.stop("ground", signal.SIGKILL, 2.0)
-        (Path(gs_cmd[gs_cmd.index("--ready-file") + 1])).unlink(missing_ok=True)
-    elif ev.type == "inject":
-        put_json(z, key_inject, {"thruster": ev.thruster, "mode": ev.mode, "start_time_s": ev.at_s})
-    elif ev.type == "forge-schedule":
-        _forge_unsigned_schedule(sat_port, v, k_next)
-    elif ev.type == "controller":
-        put_json(z, "tfr/gs/cmd/controller", {"controller": ev.controller})  # groundstation.daemon KEY_CMD
 
 
 def summarize(sc: Scenario, out: Path, rec: Recorder, wall: float) -> dict:
