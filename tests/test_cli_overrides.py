@@ -40,6 +40,12 @@ LANDS_IN = {
     "mpc_variant": lambda s: s.controller.mpc_variant,
     "no_prediction": lambda s: not s.controller.prediction,
     "delay_periods": lambda s: 4 if s.vehicle == "6dof" else 2,  # accepted only when it is the real c
+    "can_interface": lambda s: s.can.interface,
+    "can_bitrate": lambda s: s.can.bitrate,
+    "radio": lambda s: s.radio.transport,
+    "baud": lambda s: s.radio.baud,
+    "observer": lambda s: s.radio.observer,
+    "passphrase_file": lambda s: s.radio.passphrase_file,
 }
 """Where each flag's value must land in the scenario (a new flag needs its line here)."""
 
@@ -57,7 +63,10 @@ def _values(act: argparse.Action) -> list[list[str]]:
         return [[flag]]
     if act.choices:
         return [[flag, str(c)] for c in act.choices]
-    samples = {float: ["7.5", "250"], int: ["3", "4", "2"]}.get(act.type, ["5", "none", "1,7"])
+    samples = {"can_bitrate": ["250000", "1000000"], "baud": ["115200", "57600"],
+               "observer": ["udpout:127.0.0.1:14550"], "passphrase_file": ["/nonexistent/passphrase"]}.get(act.dest)
+    if samples is None:
+        samples = {float: ["7.5", "250"], int: ["3", "4", "2"]}.get(act.type, ["5", "none", "1,7"])
     return [[flag, x] for x in samples]
 
 
