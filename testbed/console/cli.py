@@ -123,7 +123,7 @@ def run_from_args(a) -> int:
             tmp.replace(a.ready_file)
 
     console.on_ready = ready
-    cfg = uvicorn.Config(create_app(console), log_level="warning", ws="websockets", lifespan="on",
+    cfg = uvicorn.Config(create_app(console), log_level="warning", ws="websockets-sansio", lifespan="on",
                          timeout_graceful_shutdown=2)
     uvicorn.Server(cfg).run(sockets=[sock])
     return 0
