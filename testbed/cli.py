@@ -109,6 +109,7 @@ _COMMAND_MODULES = {
     **dict.fromkeys(("run", "plant", "satellite", "groundstation", "relay", "monitor"), "testbed.hil.cli"),
     **dict.fromkeys(("campaign", "report"), "testbed.campaign"),
     "console": "testbed.console.cli",
+    "realism": "testbed.realism",
 }
 
 

@@ -36,6 +36,7 @@ LANDS_IN = {
     "seed": lambda s: s.seed,
     "noise": lambda s: s.noise,
     "truth_errors": lambda s: s.truth_errors,
+    "ideal": lambda s: not s.noise and not s.truth_errors,  # issue 13: both off
     "attitude_error": lambda s: s.controller.attitude_error,
     "mpc_variant": lambda s: s.controller.mpc_variant,
     "no_prediction": lambda s: not s.controller.prediction,
@@ -134,3 +135,7 @@ def test_run_controller_mpc_prints_one_json_object(tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     s = json.loads(r.stdout)
     assert s["controller"] == "mpc" and s["failed"] == [9] and s["duration_s"] == 30.0
+    # issue 13: the default is realistic, and the summary says so with the estimate's accuracy
+    assert s["noise"] is True and s["truth_errors"] is True and s["seed"] == 0
+    assert set(s["estimate_rms"]) >= {"position_m", "attitude_deg", "rate_deg_s"}
+    assert 0 < s["estimate_rms"]["attitude_deg"] < 5.0

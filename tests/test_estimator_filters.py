@@ -128,3 +128,15 @@ def test_attitude_nees_is_consistent(vehicle):
     n = 3 if vehicle == "6dof" else 1
     nees = np.concatenate([_fly(vehicle, seed=s, periods=200, hold=True)[4][20:] for s in range(3)])
     assert 0.5 * n <= nees.mean() <= 2.0 * n, nees.mean()
+
+
+def test_sim_summary_carries_noise_truth_errors_seed_and_estimate_rms():
+    from testbed.sim import SimOptions, run_sim
+
+    s = run_sim(SimOptions(controller="pd-mix", duration_s=40.0, seed=4, noise=True, truth_errors=True,
+                           estimator="kf")).summary
+    assert (s["noise"], s["truth_errors"], s["seed"]) == (True, True, 4)
+    e = s["estimate_rms"]
+    assert 0 < e["position_m"] < 0.01 and 0 < e["attitude_deg"] < 2 and 0 < e["rate_deg_s"] < 0.2
+    ideal = run_sim(SimOptions(controller="pd-mix", duration_s=40.0, estimator="kf")).summary["estimate_rms"]
+    assert ideal["attitude_deg"] < 0.05 * e["attitude_deg"]  # noise-free metrology: (nearly) exact

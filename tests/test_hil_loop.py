@@ -18,7 +18,8 @@ from testbed.hil.orchestrator import HilError, run_hil
 from testbed.hil.scenario import ClockSpec, EventSpec, FailureSpec
 from testbed.sim import SimOptions, run_sim
 
-SIX = scn.load(None)  # 6DOF representative, thruster 9 failed, MPC, lockstep
+# 6DOF representative, thruster 9 failed, MPC, lockstep; noise-free (as the offline references here)
+SIX = scn.ideal(scn.load(None))
 THREE = replace(SIX, name="3dof-thr5", vehicle="3dof", duration_s=80.0, failures=(FailureSpec(5),))
 
 

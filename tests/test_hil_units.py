@@ -249,6 +249,25 @@ def test_embedded_default_is_the_spec_default():
     assert [(f.thruster, f.mode, f.start_time_s) for f in d.failures] == [(9, "stuck-off", 0.0)]
 
 
+def test_default_and_every_scenario_are_realistic_and_ideal_turns_both_off():
+    """Issue 13: the embedded default and every shipped scenario fly with noise and truth errors;
+    `--ideal` (scenario.ideal) turns both off."""
+    for sc in [scn.load(None), *(scn.load(p) for p in sorted(scn.SCENARIO_DIR.glob("*.toml")))]:
+        assert sc.noise and sc.truth_errors, sc.name
+        i = scn.ideal(sc)
+        assert not i.noise and not i.truth_errors and i.vehicle == sc.vehicle and i.failures == sc.failures
+
+
+def test_run_ideal_with_noise_is_a_clear_error():
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "testbed.cli", "run", "--ideal", "--noise", "--json"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "--ideal turns sensor noise and truth errors off" in r.stderr
+    assert "Traceback" not in r.stderr
+
+
 def test_plant_lockstep_timeout_is_a_clear_error():
     from sim_plant.process import LockstepTimeout, PlantProcess, PlantProcessConfig
 

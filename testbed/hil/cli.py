@@ -32,6 +32,8 @@ def add_run_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--noise", action="store_true", default=None)
     p.add_argument("--truth-errors", action="store_true", default=None)
+    p.add_argument("--ideal", action="store_true",
+                   help="no sensor noise and no truth errors (scenarios fly with both by default)")
     p.add_argument("--attitude-error", choices=["half-angle", "sin"], default=None)
     p.add_argument("--mpc-variant", choices=["tuned", "thesis"], default=None,
                    help="ground MPC variant (default: the scenario's, tuned)")
@@ -68,6 +70,11 @@ def scenario_from_args(a):
                             mpc_variant=a.mpc_variant, can_interface=a.can_interface, can_bitrate=a.can_bitrate,
                             radio_transport=a.radio, baud=a.baud, observer=a.observer,
                             passphrase_file=a.passphrase_file)
+    if a.ideal:
+        if a.noise or a.truth_errors:
+            raise ValueError("--ideal turns sensor noise and truth errors off: do not combine it with "
+                             "--noise or --truth-errors")
+        sc = scn.ideal(sc)
     from sim_plant.vehicle import load_vehicle
 
     c = load_vehicle(sc.vehicle).update_factor

@@ -463,6 +463,7 @@ def summarize(sc: Scenario, out: Path, rec: Recorder, wall: float) -> dict:
     sched = sat.get("schedules", {})
     s.update({
         "maneuver": sc.maneuver, "duration_s": sc.duration_s, "scenario": sc.name, "seed": sc.seed,
+        "noise": sc.noise, "truth_errors": sc.truth_errors, "estimate_rms": _estimate_rms(v, out, tr),
         "clock": sc.clock.mode, "satellite": sc.satellite.kind, "prediction": sc.controller.prediction,
         "mpc_variant": sc.controller.mpc_variant,
         "solver": {"solves": int(ms.size), "median_ms": round(float(np.median(ms)), 3) if ms.size else None,
@@ -500,6 +501,27 @@ def summarize(sc: Scenario, out: Path, rec: Recorder, wall: float) -> dict:
     except Exception as e:  # noqa: BLE001 - plots must never lose the run's summary
         s["plots_error"] = str(e)
     return s
+
+
+def _estimate_rms(v, out: Path, tr) -> dict | None:
+    """The satellite's estimate (TFR_STATE_ESTIMATE as the ground received it, tfr/gs/state in
+    timeline.jsonl) against the truth at the same period, over the last 30 s (metrics.estimate_rms)."""
+    from testbed.metrics import estimate_rms
+
+    est: dict[int, list] = {}
+    try:
+        with open(out / "timeline.jsonl") as f:
+            for line in f:
+                if '"tfr/gs/state"' in line:
+                    d = json.loads(line)
+                    est[int(d["k"])] = d["x"]
+    except (OSError, ValueError, KeyError):
+        return None
+    X = tr["X"]
+    ks = sorted(k for k in est if 0 <= k < len(X))
+    if not ks:
+        return None
+    return estimate_rms(v.dof, np.array(ks) * v.period, X[ks], np.array([est[k][: v.nx] for k in ks]))
 
 
 def _read_json(p: Path) -> dict:

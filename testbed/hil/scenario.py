@@ -7,8 +7,8 @@ Example (``scenarios/*.toml``; ``testbed/hil/default.toml`` = the embedded defau
     maneuver = "representative" # or "reverse"
     duration_s = 100.0          # [s sim]
     seed = 0
-    noise = false               # sensor noise
-    truth_errors = false        # thrust / inertia errors, table slope
+    noise = true                # sensor noise (every shipped scenario has it on; `run --ideal`: off)
+    truth_errors = true         # thrust / inertia errors, table slope
 
     [clock]
     mode = "lockstep"           # "paced" | "realtime"
@@ -321,8 +321,8 @@ class Scenario:
     maneuver: str = "representative"
     duration_s: float = 100.0
     seed: int = 0
-    noise: bool = False
-    truth_errors: bool = False
+    noise: bool = True  # realistic by default (issue 13); `tfr-hil run --ideal`: off
+    truth_errors: bool = True
     clock: ClockSpec = field(default_factory=ClockSpec)
     controller: ControllerSpec = field(default_factory=ControllerSpec)
     failures: tuple[FailureSpec, ...] = ()
@@ -411,6 +411,11 @@ def load(path: str | Path | None) -> Scenario:
     except tomllib.TOMLDecodeError as e:
         raise ValueError(f"{p}: {e}") from None
     return from_dict(d, str(p))
+
+
+def ideal(s: Scenario) -> Scenario:
+    """The scenario without sensor noise and truth errors (`tfr-hil run --ideal`)."""
+    return replace(s, noise=False, truth_errors=False)
 
 
 def with_overrides(s: Scenario, **kw) -> Scenario:
