@@ -27,7 +27,7 @@ pytestmark = pytest.mark.skipif(not os.access(FIRMWARE_BIN, os.X_OK),
 
 def _sc(**kw):
     sat = kw.pop("satellite", "firmware")
-    sc = scn.with_overrides(scn.load(None), **kw)
+    sc = scn.with_overrides(scn.ideal(scn.load(None)), **kw)  # noise-free, as the offline references
     return replace(sc, satellite=replace(sc.satellite, kind=sat))
 
 
