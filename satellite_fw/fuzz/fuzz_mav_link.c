@@ -1,8 +1,10 @@
 /*
  * libFuzzer target: the MAVLink 2 frame parser with signature check (mav_link_parse, signing on).
  *
- * Input: a sequence of records, each adding to the current datagram; a record with bit 7 of its
- * head byte (or the end of the input) hands the datagram to mav_link_parse.
+ * Input: a configuration byte (bit 0: stream mode, l->stream, as over a serial line: each datagram
+ * is handed over in two reads cut at (cfg >> 1) / 128 of its length, and frames may span
+ * datagrams), then a sequence of records, each adding to the current datagram; a record with bit 7
+ * of its head byte (or the end of the input) hands the datagram to mav_link_parse.
  *   head & 3 == 0   raw: len = next byte, then len bytes as they are (e.g. real frames signed by
  *                   the Python side, see gen_seeds.py);
  *   head & 3 == 1   a frame the harness builds and signs with FUZZ_KEY, 2 unsigned, 3 signed with
@@ -10,11 +12,13 @@
  *                   payload length and bytes; head & 4: a one-byte corruption after the header.
  * Oracles:
  *   - every frame handed to the rx callback is signed, its CRC and its signature verify under
- *     FUZZ_KEY, its bytes are a slice of the datagram (what goes into the .tlog is what came in),
- *     and its stream's timestamp is newer than the last accepted one of that stream;
- *   - for a datagram made of built frames only: exactly one verdict per frame, and the verdict
- *     the MAVLink 2 signing rules give (reference model below: CRC, unsigned, key, replay per
- *     (sysid, compid, link) stream, stale new stream > 60 s behind, at most 16 streams).
+ *     FUZZ_KEY, its bytes are a slice of what arrived (the datagram; in stream mode the stream: what
+ *     goes into the .tlog is what came in), and its stream's timestamp is newer than the last
+ *     accepted one of that stream;
+ *   - for a datagram made of built frames only (stream mode: in a stream of such datagrams only):
+ *     exactly one verdict per frame, and the verdict the MAVLink 2 signing rules give (reference
+ *     model below: CRC, unsigned, key, replay per (sysid, compid, link) stream, stale new stream
+ *     > 60 s behind, at most 16 streams).
  */
 #define _GNU_SOURCE /* memmem */
 #include <stdbool.h>
@@ -29,6 +33,7 @@
 #define FUZZ_KEY_HEX "a0a1a2a3a4a5a6a7a8a9aaabacadaeafb0b1b2b3b4b5b6b7b8b9babbbcbdbebf"
 
 #define MAX_DGRAM 2048
+#define MAX_STREAM 8192
 #define MAX_FRAMES 64
 #define STALE_UNITS 6000000ull /* 60 s [10 us], MAVLINK_SIGNING_TIMESTAMP_LIMIT */
 
@@ -52,8 +57,13 @@ struct model {
     int n_acc;
     uint64_t acc_max_ts;
     uint32_t n_ok, n_bad;     /* callbacks over the whole input */
-    const uint8_t *dgram;
+    const uint8_t *dgram;     /* what the logged frames must be a slice of */
     size_t dgram_len;
+    bool stream;
+    uint8_t cut;              /* stream mode: cut point of each datagram [1/128] */
+    uint8_t hist[MAX_STREAM]; /* stream mode: the bytes so far */
+    size_t hist_len;
+    bool stream_clean;        /* stream mode: every datagram so far was built frames only */
     int verdicts;             /* in the current parse */
     int n_exp;
     int expect[MAX_FRAMES];   /* -1 accepted, else enum mav_reject */
@@ -222,7 +232,24 @@ static void parse_dgram(struct mav_link *l, struct model *m, const uint8_t *d, s
     m->dgram = d;
     m->dgram_len = n;
     m->verdicts = 0;
-    mav_link_parse(l, d, n, on_rx, on_bad, m);
+    if (m->stream) {
+        if (m->hist_len + n > MAX_STREAM) { /* keep the tail: a frame spans at most 280 bytes */
+            size_t keep = m->hist_len < 512 ? m->hist_len : 512;
+            memmove(m->hist, m->hist + m->hist_len - keep, keep);
+            m->hist_len = keep;
+        }
+        memcpy(m->hist + m->hist_len, d, n);
+        m->hist_len += n;
+        m->dgram = m->hist;
+        m->dgram_len = m->hist_len;
+        m->stream_clean = m->stream_clean && built_only;
+        built_only = m->stream_clean;
+        size_t cut = n * m->cut / 128;
+        mav_link_parse(l, d, cut, on_rx, on_bad, m);
+        mav_link_parse(l, d + cut, n - cut, on_rx, on_bad, m);
+    } else {
+        mav_link_parse(l, d, n, on_rx, on_bad, m);
+    }
     if (built_only) {
         if (m->verdicts != m->n_exp || memcmp(m->got, m->expect, (size_t)m->n_exp * sizeof m->got[0]) != 0) {
             fprintf(stderr, "datagram of %d built frames (%zu bytes): expected", m->n_exp, n);
@@ -250,6 +277,10 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     struct mav_link l;
     mav_link_init(&l, key, 1, 1, 1);
     struct fz in = {data, size};
+    uint8_t cfg = fz_u8(&in);
+    l.stream = m.stream = cfg & 1;
+    m.cut = cfg >> 1;
+    m.stream_clean = true;
     uint8_t dgram[MAX_DGRAM];
     size_t n = 0;
     bool built_only = true;

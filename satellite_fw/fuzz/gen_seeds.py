@@ -80,11 +80,14 @@ def mav_seeds() -> dict[str, bytes]:
     built = bytes([1, 0x80, 255, 190, 0, 10, 0, 30, 0]) + bytes(30)
     built += bytes([2, 0x81, 255, 190, 0, 10, 0, 20, 1]) + bytes(range(20))
     built += bytes([0x85, 0x80, 255, 190, 0, 20, 0, 8, 2]) + bytes(8) + bytes([3, 0x40])
+    # first byte: configuration (0: datagrams; 1 + 2 cut: stream mode, each datagram read in two parts)
     return {
-        "schedule_6dof_2_parts": raw_records(parts6),
-        "schedule_3dof_and_replay": raw_records(parts3) + raw_records(parts3),
-        "estimate_ack_unsigned": raw_records(misc + [unsigned]),
-        "built_frames": built,
+        "schedule_6dof_2_parts": b"\x00" + raw_records(parts6),
+        "schedule_3dof_and_replay": b"\x00" + raw_records(parts3) + raw_records(parts3),
+        "estimate_ack_unsigned": b"\x00" + raw_records(misc + [unsigned]),
+        "built_frames": b"\x00" + built,
+        "stream_schedule_split": bytes([1 + 2 * 50]) + raw_records(parts6),
+        "stream_built_split": bytes([1 + 2 * 90]) + built,
     }
 
 

@@ -9,6 +9,13 @@
 
 static mavlink_signing_t signing;
 static mavlink_signing_streams_t streams;
+/* The frame being received, as its bytes arrive (it may span calls in stream mode). */
+static uint8_t cur[MAVLINK_MAX_PACKET_LEN];
+static size_t cur_len;
+/* Signing state before a refused (bad-CRC) signed frame's signature block, restored after it. */
+static mavlink_signing_streams_t saved_streams;
+static uint64_t saved_timestamp;
+static bool restore;
 
 static const char *const reject_names[MAV_REJ_N] = {"bad_magic", "mavlink1", "truncated", "bad_crc", "unknown_msgid",
                                                     "unsigned", "bad_signature", "replay", "stale_stream"};
@@ -22,6 +29,8 @@ int mav_link_init(struct mav_link *l, const uint8_t *key, uint8_t link_id, uint8
     l->compid = compid;
     memset(&signing, 0, sizeof signing);
     memset(&streams, 0, sizeof streams);
+    cur_len = 0;
+    restore = false;
     mavlink_reset_channel_status(CHAN_RX);
     mavlink_status_t *rx = mavlink_get_channel_status(CHAN_RX), *tx = mavlink_get_channel_status(CHAN_TX);
     if (key != NULL) {
@@ -70,17 +79,14 @@ void mav_link_parse(struct mav_link *l, const uint8_t *data, size_t len, mav_lin
     mavlink_status_t *st = mavlink_get_channel_status(CHAN_RX);
     mavlink_message_t *rxbuf = mavlink_get_channel_buffer(CHAN_RX);
     bool in_garbage = false;
-    size_t frame_start = 0; /* frames never span datagrams: each is data[frame_start..i] */
-    mavlink_signing_streams_t saved_streams;
-    uint64_t saved_timestamp = 0;
-    bool restore = false;
     for (size_t i = 0; i < len; i++) {
         if (st->parse_state == MAVLINK_PARSE_STATE_IDLE || st->parse_state == MAVLINK_PARSE_STATE_UNINIT) {
             bool start = data[i] == MAVLINK_STX || data[i] == MAVLINK_STX_MAVLINK1;
             if (!start && !in_garbage) reject(l, MAV_REJ_BAD_MAGIC, 0, bad, ctx);
             in_garbage = !start;
-            frame_start = i;
+            cur_len = 0;
         }
+        if (cur_len < sizeof cur) cur[cur_len++] = data[i];
         mavlink_message_t msg;
         mavlink_status_t rstat;
         uint8_t r = mavlink_frame_char(CHAN_RX, data[i], &msg, &rstat);
@@ -91,7 +97,7 @@ void mav_link_parse(struct mav_link *l, const uint8_t *data, size_t len, mav_lin
                 l->accepted++;
                 /* the bytes as received (a re-encoded copy would trim trailing zero payload bytes
                  * and no longer match its CRC and signature) */
-                if (rx) rx(ctx, &msg, data + frame_start, i + 1 - frame_start);
+                if (rx) rx(ctx, &msg, cur, cur_len);
             }
         } else if (r == MAVLINK_FRAMING_BAD_CRC || r == MAVLINK_FRAMING_BAD_SIGNATURE) {
             /* A signed frame with a bad CRC (or an unknown id) is reported at its CRC, before its
@@ -119,6 +125,11 @@ void mav_link_parse(struct mav_link *l, const uint8_t *data, size_t len, mav_lin
     if (!l->stream && st->parse_state != MAVLINK_PARSE_STATE_IDLE && st->parse_state != MAVLINK_PARSE_STATE_UNINIT) {
         reject(l, MAV_REJ_TRUNCATED, 0, bad, ctx);
         mavlink_reset_channel_status(CHAN_RX);
+        if (restore) { /* a refused frame cut inside its signature block */
+            streams = saved_streams;
+            signing.timestamp = saved_timestamp;
+            restore = false;
+        }
     }
 }
 

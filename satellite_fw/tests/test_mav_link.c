@@ -1,7 +1,8 @@
 /*
  * MAVLink with signing: signed round trip, unsigned / bad signature / replay refused, random bytes, timestamps;
  * regressions found by fuzz/fuzz_mav_link.c: one verdict for a signed frame with a bad CRC, the logged frame is
- * the received bytes, a refused frame leaves the replay state alone (a first version of the bad-CRC fix did not).
+ * the received bytes, a refused frame leaves the replay state alone (a first version of the bad-CRC fix did not),
+ * also when frames span reads of a byte stream.
  */
 #include <stdlib.h>
 
@@ -132,6 +133,29 @@ static void test_refused_signed_frame_leaves_replay_state(void **state)
     assert_int_equal(r.sched.schedule_id, 42);
 }
 
+static void test_stream_frames_split_across_reads(void **state)
+{
+    (void)state;
+    uint8_t d[3 * MAVLINK_MAX_PACKET_LEN];
+    uint8_t payload[4] = {1, 2, 3, 4};
+    size_t n1 = signed_frame(KEY_A, 0xABCDE, 0, payload, sizeof payload, 0, 500000, d); /* refused, newer ts */
+    size_t n2 = schedule_frame(KEY_A, 2.0, d + n1);                                      /* ts 200000 */
+    struct mav_link sat;
+    mav_link_init(&sat, KEY_A, 1, 1, 1);
+    sat.stream = true; /* a serial byte stream: reads end anywhere */
+    struct rx r = {0};
+    size_t cut1 = n1 - 5, cut2 = n1 + n2 / 2; /* inside the refused frame's signature, inside the schedule */
+    mav_link_parse(&sat, d, cut1, on_rx, on_bad, &r);
+    mav_link_parse(&sat, d + cut1, cut2 - cut1, on_rx, on_bad, &r);
+    mav_link_parse(&sat, d + cut2, n1 + n2 - cut2, on_rx, on_bad, &r);
+    assert_int_equal(r.bad[MAV_REJ_UNKNOWN_MSGID], 1);
+    assert_int_equal(r.bad[MAV_REJ_REPLAY] + r.bad[MAV_REJ_TRUNCATED] + r.bad[MAV_REJ_BAD_MAGIC], 0);
+    assert_int_equal(r.ok, 1);
+    /* was: the tail of the frame only (its bytes in the last read), and the refused frame's timestamp kept */
+    assert_int_equal(r.frame_len, n2);
+    assert_memory_equal(r.frame, d + n1, n2);
+}
+
 static void test_signed_roundtrip_and_replay(void **state)
 {
     (void)state;
@@ -220,6 +244,7 @@ int main(void)
         cmocka_unit_test(test_signed_bad_crc_is_one_verdict),
         cmocka_unit_test(test_rx_frame_is_the_received_bytes),
         cmocka_unit_test(test_refused_signed_frame_leaves_replay_state),
+        cmocka_unit_test(test_stream_frames_split_across_reads),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
