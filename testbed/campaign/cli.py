@@ -99,6 +99,7 @@ def cmd_campaign(a) -> int:
         parse_sizes,
     )
     from testbed.campaign.runner import run_campaign
+    from testbed.campaign.stats import median_p95
     from testbed.campaign.store import check_settings, code_version, load_records
     from testbed.campaign.summary import coverage
 
@@ -139,6 +140,7 @@ def cmd_campaign(a) -> int:
                         "errors": res.errors, "retried": res.retried, "duplicates_dropped": res.duplicates},
                "interrupted": res.interrupted, "wall_time_s": res.wall_time_s,
                "runs_per_hour": round(3600.0 * res.ran / res.wall_time_s, 1) if res.ran and res.wall_time_s else None,
+               "run_cost": {"cpu_s": median_p95(res.run_cpu_s), "wall_s": median_p95(res.run_wall_s)},
                **{k: cov.get(k) for k in ("by_size", "code")}}
     msg = (f"campaign {a.controller}: {res.ran} run(s) in {res.wall_time_s:g} s on {res.workers} worker(s) "
            f"({a.executor}), {res.skipped} already in {out}, {res.errors} error(s)"

@@ -56,6 +56,8 @@ class CampaignRun:
     workers: int = 1
     interrupted: bool = False
     wall_time_s: float = 0.0
+    run_cpu_s: list = dataclasses.field(default_factory=list)  # per run recorded now: CPU [s] ...
+    run_wall_s: list = dataclasses.field(default_factory=list)  # ... and wall [s] in its worker
 
 
 _WORKER_READY = False
@@ -118,9 +120,10 @@ def run_one(settings: CampaignSettings, spec: RunSpec, code: str | None = None) 
     _ensure_worker()
     rec = _base(settings, spec, code or code_version())
     rec["worker"] = f"{socket.gethostname()}:{os.getpid()}"
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     rec.update(fly(settings.sim_options(spec.failed, spec.maneuver, spec.seed, spec.failure_time_s)))
     rec["wall_time_s"] = round(time.perf_counter() - t0, 3)
+    rec["cpu_time_s"] = round(time.process_time() - c0, 3)  # this process's CPU: the run's cost, load aside
     rec["finished_at"] = datetime.now(UTC).isoformat(timespec="seconds")
     return rec
 
@@ -182,6 +185,8 @@ def run_campaign(settings: CampaignSettings, specs: list[RunSpec], out: Path, jo
             return
         writer.append(rec)
         written.add(key)
+        res.run_cpu_s.append(rec.get("cpu_time_s"))
+        res.run_wall_s.append(rec.get("wall_time_s"))
         res.ran += 1
         res.errors += rec["status"] == "error"
         if progress:
