@@ -112,7 +112,8 @@ def test_report_numbers_from_hand_written_results(hand_written, capsys):
     assert e2["rates"]["both"]["combinations"]["extrapolated"] and e2["extrapolated"]
     assert "| 2 | 1 | 1,2 | 6 | 2/2 62 s 1.10 % | 1/2 70 s 1.50 % |" in text
     assert "| 2 | 7 | " in text and text.rstrip().endswith("| no | no |")
-    assert [p.name for p in plots] == ["coverage.png", "time_fuel.png"] and all(p.stat().st_size for p in plots)
+    assert [p.name for p in plots] == ["coverage.png", "time_fuel.png", "distributions.png"]
+    assert all(p.stat().st_size for p in plots)
     assert "code versions" not in text
     recs = [json.loads(x) for x in (d / "results.jsonl").read_text().splitlines()[:-1]]
     recs[0]["code"] = "other"

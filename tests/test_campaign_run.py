@@ -108,8 +108,8 @@ def test_tiny_real_campaign_through_the_cli(tmp_path, capsys):
     assert main(["report", str(out), "--plot", "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)
     assert rep["coverage"]["piecewise"]["by_size"]["1"]["handled"]["both"]["classes_pct"] == 100.0
-    assert sorted(p.name for p in out.iterdir()) == ["campaign.json", "coverage.png", "report.md",
-                                                     "results.jsonl", "time_fuel.png"]
+    assert sorted(p.name for p in out.iterdir()) == ["campaign.json", "coverage.png", "distributions.png",
+                                                     "report.md", "results.jsonl", "time_fuel.png"]
     # 1/1 class: Wilson [1/(1 + z^2), 1] = [20.7, 100] %; the 12 combinations are extrapolated from it
     assert ("| single | 100.0 % (1/1) [20.7, 100.0] | 100.0 % (12/12) extrapolated | 100.0 % | 100.0 % |"
             in (out / "report.md").read_text())

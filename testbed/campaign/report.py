@@ -2,9 +2,10 @@
 
 Tables are built as (header, rows) of strings, then rendered as Markdown or
 rich. ``report.md`` goes into the output directory; with ``plot`` also
-``coverage.png`` (handled % per size, over classes and over combinations, the
-thesis's figures as black ticks) and ``time_fuel.png`` (completion time [s]
-versus fuel [% of one tank] of every completed run).
+``coverage.png`` (handled % per size, over classes and over combinations, with
+95 % Wilson intervals, the thesis's figures as black ticks), ``time_fuel.png``
+(completion time [s] versus fuel [% of one tank] of every completed run) and
+``distributions.png`` (their distributions per size: median, quartiles, p5-p95).
 """
 
 from __future__ import annotations
@@ -228,7 +229,8 @@ def write_report(dirs: list[Path], out: Path, markdown: bool = False, plot: bool
         print_tables(cov, markdown=markdown, records=records)
     plots = []
     if plot:
-        from testbed.campaign.charts import plot_coverage, plot_time_fuel
+        from testbed.campaign.charts import plot_coverage, plot_distributions, plot_time_fuel
 
-        plots = [plot_coverage(cov, out / "coverage.png"), plot_time_fuel(records, out / "time_fuel.png")]
+        plots = [plot_coverage(cov, out / "coverage.png"), plot_time_fuel(records, out / "time_fuel.png"),
+                 plot_distributions(records, out / "distributions.png")]
     return cov, md, plots
