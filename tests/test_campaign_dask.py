@@ -97,8 +97,9 @@ def test_killing_a_local_pool_worker_retries_only_its_run(tmp_path):
 
     def progress(done, total, rec):
         if done == 1:
-            seen["pid"] = seen["ex"].pids[0]
-            os.kill(seen["pid"], signal.SIGKILL)  # busy: 15 runs are still queued
+            busy = seen["ex"].busy_pids  # 15 runs are still to do: a worker is inside one
+            seen["pid"] = busy[0]
+            os.kill(seen["pid"], signal.SIGKILL)
 
     res = run_campaign(s, specs, tmp_path, jobs=2, progress=progress, on_start=on_start)
     recs = load_records(tmp_path)

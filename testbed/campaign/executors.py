@@ -15,7 +15,9 @@ run again), ``interrupt()`` (Ctrl-C: stop now) and ``close()``:
   that died (up to ``distributed.scheduler.allowed-failures``, default 3, then
   ``KilledWorker``, which is recorded as the run's error).
 * ``dask-local``: the same on a ``distributed.LocalCluster`` of N single-threaded
-  worker processes on 127.0.0.1, no dashboard.
+  worker processes on 127.0.0.1, no dashboard, and the workers' statistical
+  profiler off (it samples every thread each 10 ms; on for a cluster started
+  elsewhere unless its workers set ``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False``).
 
 Only the submitting process writes results (testbed.campaign.store), so every
 executor writes the same resumable file.
@@ -103,6 +105,12 @@ class LocalPool(Executor):
     def pids(self) -> list[int]:
         """The current worker processes' ids."""
         return [w.proc.pid for w in self._pool]
+
+    @property
+    def busy_pids(self) -> list[int]:
+        """The ids of the worker processes holding a run now."""
+        with self._lock:
+            return [w.proc.pid for w in self._pool if w.future is not None]
 
     def submit(self, fn, /, *args, **kwargs) -> Future:
         if kwargs:
@@ -222,14 +230,16 @@ class DaskExecutor:
     ``workers`` single-threaded processes on 127.0.0.1 (no dashboard)."""
 
     def __init__(self, scheduler: str | None = None, workers: int | None = None, timeout_s: float = 20.0):
+        import dask
         from distributed import Client, LocalCluster
 
         self.cluster = None
         if scheduler is None:
             if not workers or workers < 1:
                 raise ValueError(f"--workers must be >= 1, got {workers}")
-            self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                        host="127.0.0.1", dashboard_address=None)
+            with dask.config.set({"distributed.worker.profile.enabled": False}):  # handed to the workers
+                self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                            host="127.0.0.1", dashboard_address=None)
             self.client = Client(self.cluster)
         else:
             try:
