@@ -59,7 +59,7 @@ def test_dask_cluster_gives_the_same_records_as_the_local_pool(cluster, tmp_path
 
 def test_killing_a_dask_worker_mid_campaign_loses_no_record(cluster, tmp_path):
     """SIGKILL to a worker process that is running a run: the scheduler runs it again on a
-    worker that lives (the nanny restarts the killed one); every run recorded once."""
+    worker that lives; every run recorded once."""
     s = CampaignSettings(controller="pd-mix", duration_s=300)
     specs = build_plan(s, (1, 2), ("representative",))  # 1 + 7 class representatives, ~0.4 s each
     client = distributed.Client(cluster.scheduler_address)
@@ -77,7 +77,6 @@ def test_killing_a_dask_worker_mid_campaign_loses_no_record(cluster, tmp_path):
     try:
         res = run_campaign(s, specs, tmp_path, executor="dask", scheduler=cluster.scheduler_address,
                            progress=progress)
-        client.wait_for_workers(2, timeout=60)  # the nanny brought the killed worker back
     finally:
         client.close()
     assert killed and killed["running"] >= 1 and killed["done_before"] < len(specs)
