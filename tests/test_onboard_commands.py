@@ -129,3 +129,33 @@ def test_detected_failure_joins_the_operator_mask_and_the_controller_never_comma
         out = _step(loop, k, fault=1 << 8)  # the plant reports thruster 9 stuck off from k = 1
         assert loop.failed[8] and out.on_times[8] == 0.0
     assert loop.stats["failed_commanded"] == 0  # raw controller output, before the loop's masking
+
+
+# ------------------------------------------------------------------ bad input on the ground side
+def test_scenario_controller_names_are_checked():
+    from testbed.hil import scenario as scn
+
+    with pytest.raises(ValueError, match="must be one of mpc, pd-mix"):
+        scn.from_dict({"controller": {"name": "pd-fancy"}}, "x.toml")
+    with pytest.raises(ValueError, match="controller = '': must be one of mpc"):
+        scn.from_dict({"events": [{"type": "controller", "at_s": 20.0}]}, "x.toml")
+    ok = scn.from_dict({"events": [{"type": "controller", "at_s": 20.0, "controller": "piecewise"}]}, "x.toml")
+    assert ok.events[0].controller == "piecewise"
+
+
+@pytest.mark.parametrize("argv", [["run", "--controller", "pd-fancy"],
+                                  ["groundstation", "--controller", "pd-fancy", "--mav-peer", "9", "--key", "k"]])
+def test_unknown_controller_on_the_command_line_exits_2_with_one_line(argv):
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "testbed.cli", *argv], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r
+    assert "pd-fancy" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_commander_refuses_an_unknown_controller_before_queueing():
+    snd = CommandSender(1)
+    with pytest.raises(ValueError, match="unknown controller 'pd-fancy'"):
+        snd.select("pd-fancy", XG, X0, 0, 0, 0.0)
+    assert snd.pending == {}
