@@ -128,6 +128,30 @@ def test_console_cli_refuses_a_readable_token_file(tmp_path, capsys):
     assert "must be 0600" in capsys.readouterr().err
 
 
+def test_actions_are_checked_before_anything_is_sent():
+    """Token first, then the body and each parameter (400 naming what is allowed); only then the bus."""
+    console = Console(Feed(), TOKEN, connect=[], title="no bus")
+    ok = {"X-Console-Token": TOKEN}
+    with TestClient(create_app(console)) as client:
+        assert client.post("/api/action/inject", content=b"{nope", headers={"X-Console-Token": "x" * 30}
+                           ).status_code == 403
+        cases = [("inject", b"{nope", "not JSON"), ("inject", b"[9]", "must be a JSON object"),
+                 ("inject", b'{"thruster": 9, "mode": "melted"}', "mode must be one of"),
+                 ("target", b'{"position": [0]}', "2 (3DOF) or 3 (6DOF)"),
+                 ("target", b'{"position": [0, 1, NaN]}', "finite numbers"),
+                 ("failures", b'{"failed": [0]}', "thruster ids must be 1..12"),
+                 ("failures", b'{"failed": "9"}', "a list of thruster ids"),
+                 ("controller", b'{"controller": "magic"}', "controller must be one of"),
+                 ("warp", b"{}", "unknown action 'warp'")]
+        for name, body, msg in cases:
+            r = client.post(f"/api/action/{name}", content=body, headers=ok)
+            assert r.status_code == 400 and msg in r.json()["result"], (name, body, r.json())
+        r = client.post("/api/action/pause", headers=ok)
+        assert r.status_code == 503 and r.json()["result"] == "no bus connection"
+        assert [a["status"] for a in client.get("/api/actions").json()] == \
+            ["forbidden"] + ["bad-request"] * len(cases) + ["refused"]
+
+
 # ---------------------------------------------------------------- live, on a running loop
 def _wait(pred, timeout, what):
     t_end = time.monotonic() + timeout

@@ -38,14 +38,14 @@ def split_state(x) -> dict:
     raise ValueError(f"state of {x.size} elements: 13 (6DOF) or 6 (3DOF) expected")
 
 
-def _finite(obj):
+def finite(obj):
     """JSON for the browser has no NaN: NaN and inf become None (null)."""
     if isinstance(obj, float):
         return obj if math.isfinite(obj) else None
     if isinstance(obj, list):
-        return [_finite(v) for v in obj]
+        return [finite(v) for v in obj]
     if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
+        return {k: finite(v) for k, v in obj.items()}
     return obj
 
 
@@ -79,7 +79,7 @@ class ViewMaker:
         r["key"] = key
         if wall is not None:
             r["wall"] = wall
-        return _finite(r)
+        return finite(r)
 
 
 def load_timeline(path: Path) -> list[dict]:

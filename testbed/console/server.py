@@ -35,7 +35,7 @@ from starlette.websockets import WebSocket, WebSocketDisconnect
 
 from protocol.bus import KEY_CONSOLE_ACTION
 from testbed.console import actions as act
-from testbed.console.feed import Feed
+from testbed.console.feed import Feed, finite
 
 STATIC = Path(__file__).resolve().parent / "static"
 LOOPBACK_NAMES = ("127.0.0.1", "localhost", "::1")
@@ -109,7 +109,7 @@ class Console:
 
     # ------------------------------------------------------------ actions
     def _record(self, rec: dict) -> dict:
-        rec = {**rec, "console": self.id, "t": self.feed.vm.t_now}
+        rec = finite({**rec, "console": self.id, "t": self.feed.vm.t_now})  # JSON without NaN
         self.actions.append(rec)
         if self.bus is not None:
             self.bus.put(KEY_CONSOLE_ACTION, rec)
@@ -130,10 +130,11 @@ class Console:
     async def act(self, request: Request) -> JSONResponse:
         name = request.path_params["name"]
         client = request.client.host if request.client else "?"
+        body = await request.body()
         try:
-            params = await request.json() if (await request.body()) else {}
+            params = json.loads(body) if body.strip() else {}
         except ValueError:
-            params = None
+            params = None  # refused below (after the token check), as "not JSON"
         base = {"action": name, "params": params if isinstance(params, dict) else None, "client": client}
         if self.replay:
             rec = self._record({**base, "status": "refused", "result": "replay: there is no live run to act on"})
@@ -144,7 +145,9 @@ class Console:
             return JSONResponse(rec, status_code=403)
         aid = secrets.token_hex(6)
         try:
-            out = act.build(name, params if params is not None else "not JSON", aid)
+            if params is None:
+                raise ValueError("the request body is not JSON (a JSON object of parameters, or empty)")
+            out = act.build(name, params, aid)
         except ValueError as e:
             rec = self._record({**base, "id": aid, "status": "bad-request", "result": str(e)})
             return JSONResponse(rec, status_code=400)
