@@ -32,7 +32,9 @@ MAVLink (``protocol.mavlink``, ``protocol.messages``)
     ``dialect()`` -> generated pymavlink module.
     ``write_key_file(path)`` / ``load_key_file(path)`` (32-byte key, hex, mode 0600 enforced);
     ``SigningConfig(key, link_id=0, epoch_s=..., accept_unsigned=frozenset())``.
-    ``MavlinkEndpoint(sysid, compid, signing, port=0, peer=None, tlog=None)``: UDP on 127.0.0.1;
+    ``MavlinkEndpoint(sysid, compid, signing, port=0, peer=None, tlog=None, conn=None)``: UDP on
+    127.0.0.1, or ``conn`` a connection string (``protocol.connection``: udpin:, udpout:, tcpin:,
+    tcp:, serial:); keys also ``key_from_passphrase`` / ``load_passphrase_file`` (SHA-256, MAVProxy's);
     ``.address``, ``.peer``, ``.send(msg, t_sim)``, ``.poll(t_sim) -> [Received]``,
     ``.counters`` (accepted, ``rejected[Reject]``, ``rejected_by_msg[(Reject, name)]``), ``.close()``.
     Signing timestamps = sim time in 10 us units (+ ``epoch_s`` offset): replay-safe in lockstep.

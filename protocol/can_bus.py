@@ -14,6 +14,11 @@ LAWICEL lines handled by the server (each ends in ``\\r``; reply ``\\r`` ok, ``\
 Neither side can deadlock on a full pty buffer: the server writes non-blocking
 from its own thread with a bounded outgoing buffer (frames beyond it are dropped
 and counted), and the client side reads with a ``can.Notifier`` thread.
+
+On a bus the plant is one node among others: :func:`open_plant_can` gives it either its
+own adapter (``pty``, the server above) or a :class:`CanNode` on any python-can interface
+(``slcan`` on a USB adapter or a ``tfr-hil canbus`` pty, ``socketcan``, ``virtual``),
+with the same ``send`` / ``recv`` / ``set_time`` / ``counters`` / ``close`` API.
 """
 
 from __future__ import annotations
