@@ -149,7 +149,7 @@ def test_plant_with_a_bad_can_interface_exits_2_with_one_line():
 
 @pytest.mark.parametrize("d, match", [
     ({"can": {"interface": "socketcan"}}, r"\[can\] interface = 'socketcan': must be one of pty, canbus"),
-    ({"can": {"bitrate": 5}}, r"\[can\] bitrate = 5: must be an integer >= 10000"),
+    ({"can": {"bitrate": 5}}, r"\[can\] bitrate = 5: must be one of 10000, 20000, 50000"),
     ({"radio": {"transport": "carrier-pigeon"}}, r"\[radio\] transport = 'carrier-pigeon': must be one of"),
     ({"radio": {"baud": 12345}}, r"\[radio\] baud = 12345: must be one of 9600"),
     ({"radio": {"observer": "udpout:127.0.0.1"}}, r"\[radio\] observer = .*bad connection string"),
@@ -164,7 +164,8 @@ def test_run_with_a_bad_radio_flag_exits_2(tmp_path):
     res = subprocess.run([sys.executable, "-m", "testbed.cli", "run", "--radio", "serial", "--baud", "1234",
                           "--out", str(tmp_path)], capture_output=True, text=True, timeout=60)
     lines = res.stderr.strip().splitlines()
-    assert res.returncode == 2 and "baud = 1234: must be one of" in lines[-1] and "Traceback" not in res.stderr
+    assert res.returncode == 2 and "--baud: invalid choice: 1234 (choose from 9600" in lines[-1]
+    assert "Traceback" not in res.stderr
 
 
 # ------------------------------------------------------------------ whole runs

@@ -49,6 +49,8 @@ LANDS_IN = {
     "passphrase_file": lambda s: s.radio.passphrase_file,
 }
 """Where each flag's value must land in the scenario (a new flag needs its line here)."""
+SAMPLES = {"observer": ["udpout:127.0.0.1:14550", "udpin:127.0.0.1:0", "14550"]}
+"""Values of a string flag with a grammar of its own (the generic samples are not in it)."""
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -60,6 +62,8 @@ def _parser() -> argparse.ArgumentParser:
 def _values(act: argparse.Action) -> list[list[str]]:
     """Argument lists that exercise one flag: every choice, the flag alone, or typed samples."""
     flag = act.option_strings[-1]
+    if act.dest in SAMPLES:
+        return [[flag, x] for x in SAMPLES[act.dest]]
     if act.nargs == 0:
         return [[flag]]
     if act.choices:

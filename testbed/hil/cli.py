@@ -8,6 +8,9 @@ import sys
 import time
 from pathlib import Path
 
+from protocol.connection import BAUDS
+from testbed.hil.scenario import CAN_BITRATES
+
 
 def _ids(text: str):
     from testbed.cli import _ids as ids
@@ -43,10 +46,12 @@ def add_run_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--can-interface", choices=["pty", "canbus"], default=None,
                    help="CAN wiring: pty (the plant is the adapter) or canbus (tfr-hil canbus: plant, satellite "
                         "and a logger as nodes on their own slcan ptys)")
-    p.add_argument("--can-bitrate", type=int, default=None, help="CAN bit rate [bit/s] (default 500000)")
+    p.add_argument("--can-bitrate", type=int, choices=CAN_BITRATES, default=None, metavar="BIT/S",
+                   help="CAN bit rate [bit/s] (default 500000; the LAWICEL S0..S8 rates)")
     p.add_argument("--radio", choices=["udp", "serial"], default=None,
                    help="MAVLink wiring: udp, or serial (socat pty pairs at --baud, the link emulator between)")
-    p.add_argument("--baud", type=int, default=None, help="serial radio line rate [bit/s] (default 57600)")
+    p.add_argument("--baud", type=int, choices=BAUDS, default=None, metavar="BAUD",
+                   help="serial radio line rate [bit/s] (default 57600)")
     p.add_argument("--observer", default=None, metavar="CONN",
                    help="send a copy of every delivered MAVLink frame here, e.g. udpout:127.0.0.1:14550 (MAVProxy)")
     p.add_argument("--passphrase-file", default=None, metavar="FILE",

@@ -75,6 +75,8 @@ CLOCK_MODES = ("lockstep", "paced", "realtime")
 EVENT_TYPES = ("kill-ground", "inject", "forge-schedule", "controller")
 FAILURE_MODES = ("stuck-off", "stuck-on", "degraded", "misaligned")
 CAN_WIRINGS = ("pty", "canbus")
+CAN_BITRATES = (10_000, 20_000, 50_000, 100_000, 125_000, 250_000, 500_000, 800_000, 1_000_000)
+"""The classic CAN rates [bit/s] a LAWICEL adapter opens with (S0..S8)."""
 RADIO_TRANSPORTS = ("udp", "serial")
 """sim_plant.thrusters.FailureMode values (the plant's failure models)."""
 CONTROLLERS = ("mpc", "pd-mix", "pd-pinv", "pd-active-set", "pd-active-set-weighted", "piecewise")
@@ -270,7 +272,7 @@ class CanSpec:
     echo: bool = False
 
     def __post_init__(self):
-        _checked(self, {"interface": _one_of(*CAN_WIRINGS), "bitrate": _integer(10_000, 1_000_000),
+        _checked(self, {"interface": _one_of(*CAN_WIRINGS), "bitrate": _one_of(*CAN_BITRATES),
                         "echo": _bool})
 
 
