@@ -59,10 +59,17 @@ class EstimatorConfig:
 
 def estimator_config(v: Vehicle) -> EstimatorConfig:
     """The filter's tuning from the vehicle's [sensors] and [truth] classes (floors keep the
-    filter well conditioned when the metrology is noise-free)."""
+    filter well conditioned when the metrology is noise-free).
+
+    accel_psd: an unmodelled constant acceleration a (the 3DOF table slope class, a = g sin(slope))
+    biases a constant-velocity filter's position by about a / w^2, w = (s_a / sigma_r^2)^(1/4) its
+    bandwidth (T = 1 s); s_a is chosen so that bias is sigma_r / 2: s_a = sigma_r^2 (2 a / sigma_r)^2,
+    and at least 1e-9 m^2/s^3 (6DOF, no table)."""
     s, t = v.sensors, v.truth
+    sigma_r = max(s.position_m, 1e-4)
+    a_dist = 9.80665 * np.sin(t.table_slope_rad)
     return EstimatorConfig(
-        sigma_r=max(s.position_m, 1e-4), thrust_sigma=float(np.hypot(t.thrust_scale_sigma,
+        sigma_r=sigma_r, accel_psd=max(1e-9, sigma_r ** 2 * (2 * a_dist / sigma_r) ** 2), thrust_sigma=float(np.hypot(t.thrust_scale_sigma,
                                                                      np.radians(t.direction_error_deg))),
         sigma_att=np.radians(max(s.attitude_deg, 0.05)), sigma_gyro=np.radians(max(s.rate_deg_s, 1e-3)),
         bias0_sigma=np.radians(max(s.gyro_bias_deg_s, 1e-3)), n_gyro=int(s.gyro_samples_per_period))

@@ -23,10 +23,11 @@ static void test_first_sample_then_one_hand_computed_step(void **state)
     double on[6] = {0.1, 0, 0, 0, 0, 0};
     double a = 0.1 / 12.4, c = cos(0.3), sn = sin(0.3);
     double dv = a * 0.1, dr = a * 0.1 * 0.95;
-    /* P- = F P F^T + Q + Qt, Q = 1e-9 [[1/3, 1/2], [1/2, 1]], Qt = s_t^2 [[h^2, h g], [h g, g^2]],
+    /* P- = F P F^T + Q + Qt, Q = s_a [[1/3, 1/2], [1/2, 1]], Qt = s_t^2 [[h^2, h g], [h g, g^2]],
      * g = F / m tau, h = g (T - tau / 2) */
     double st2 = v->est_thrust_sigma * v->est_thrust_sigma, g1 = a * 0.1, h1 = g1 * 0.95;
-    double P00 = 4e-6 + 1e-4 + 1e-9 / 3 + st2 * h1 * h1, P10 = 1e-4 + 0.5e-9 + st2 * h1 * g1;
+    double sa = v->est_accel_psd;
+    double P00 = 4e-6 + 1e-4 + sa / 3 + st2 * h1 * h1, P10 = 1e-4 + sa / 2 + st2 * h1 * g1;
     double K0 = P00 / (P00 + 4e-6), K1 = P10 / (P00 + 4e-6);
     struct est_sample s2 = fake_sample_3dof(0.101, 0.2005, 0.31);
     estimator_step(&e, on, 0, &s2, x);
