@@ -68,9 +68,9 @@ def estimator_config(v: Vehicle) -> EstimatorConfig:
     s, t = v.sensors, v.truth
     sigma_r = max(s.position_m, 1e-4)
     a_dist = 9.80665 * np.sin(t.table_slope_rad)
+    thrust_sigma = float(np.hypot(t.thrust_scale_sigma, np.radians(t.direction_error_deg)))
     return EstimatorConfig(
-        sigma_r=sigma_r, accel_psd=max(1e-9, sigma_r ** 2 * (2 * a_dist / sigma_r) ** 2), thrust_sigma=float(np.hypot(t.thrust_scale_sigma,
-                                                                     np.radians(t.direction_error_deg))),
+        sigma_r=sigma_r, accel_psd=max(1e-9, sigma_r ** 2 * (2 * a_dist / sigma_r) ** 2), thrust_sigma=thrust_sigma,
         sigma_att=np.radians(max(s.attitude_deg, 0.05)), sigma_gyro=np.radians(max(s.rate_deg_s, 1e-3)),
         bias0_sigma=np.radians(max(s.gyro_bias_deg_s, 1e-3)), n_gyro=int(s.gyro_samples_per_period))
 
