@@ -69,7 +69,8 @@ def cmd_sim(a) -> int:
     opts = SimOptions(vehicle=a.vehicle, controller=a.controller, failed=a.failed, maneuver=a.maneuver,
                       duration_s=a.duration, delay_periods=a.delay_periods, prediction=not a.no_prediction,
                       seed=a.seed, noise=a.noise, truth_errors=a.truth_errors, attitude_error=a.attitude_error,
-                      mpc_variant=a.mpc_variant, estimator=a.estimator, failure_time_s=a.failure_time)
+                      mpc_variant=a.mpc_variant, estimator=a.estimator, failure_time_s=a.failure_time,
+                      failure_mode=a.failure_mode, announce=a.announce_failures)
     cb, prog = _progress(f"sim {a.vehicle} {a.controller}")
     with prog:
         res = run_sim(opts, cb)
@@ -92,6 +93,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-prediction", action="store_true", help="MPC: no delay-compensating prediction")
     p.add_argument("--failure-time", type=float, default=0.0, metavar="S",
                    help="sim time [s] at which the --failed thrusters fail (default 0: from the start)")
+    p.add_argument("--failure-mode", default="stuck-off", metavar="MODE",
+                   help="mode of the --failed thrusters: stuck-off (default) or stuck-on")
+    p.add_argument("--announce-failures", action="store_true",
+                   help="tell the controller the failed mask (oracle); default: only the on-board FDI's isolation")
     p.add_argument("--plot", metavar="DIR", help="write PNG plots to DIR")
     p.set_defaults(func=cmd_sim)
     for hook in _HOOKS:

@@ -24,6 +24,8 @@ import numpy as np
 
 from groundstation.mpc.controller import make_mpc
 from satellite_fw.gnc import registry as baseline
+from satellite_fw.gnc.estimator import Estimator
+from satellite_fw.gnc.fdi import FDI
 from sim_plant.maneuvers import maneuver
 from sim_plant.plant import Plant, PlantConfig
 from sim_plant.thrusters import ThrusterFailure
@@ -45,6 +47,9 @@ class SimOptions:
     ``noise`` the measured position/attitude/rate with the true velocity) or "kf"
     (the satellite's own Kalman filter, satellite_fw.gnc.estimator, on the
     plant's measurements: the information the HIL loop's controller has).
+    failure_mode : mode of the injected failures (sim_plant.thrusters.FailureMode value).
+    announce : the controller is told the stuck-off mask at the failure time (the oracle); False:
+    only what the on-board FDI (satellite_fw.gnc.fdi) isolates reaches the controller.
     mpc_variant : MPC variant ("tuned" | "thesis"; None = "tuned" or extra["mpc_variant"]),
     groundstation.mpc.controller.variant_settings.
     """
@@ -64,8 +69,12 @@ class SimOptions:
     mpc_variant: str | None = None
     estimator: str = "truth"
     failure_time_s: float = 0.0
+    failure_mode: str = "stuck-off"
+    announce: bool = True
 
     def __post_init__(self):
+        if self.failure_mode not in FAILURE_MODES:
+            raise ValueError(f"unknown failure mode {self.failure_mode!r}: choose one of {FAILURE_MODES}")
         object.__setattr__(self, "failure_time_s", float(self.failure_time_s))
         if not np.isfinite(self.failure_time_s) or self.failure_time_s < 0:
             raise ValueError(f"failure time must be a finite number of seconds >= 0, got {self.failure_time_s}")
@@ -82,6 +91,7 @@ class SimOptions:
 
 
 ESTIMATORS = ("truth", "kf")
+FAILURE_MODES = ("stuck-off", "stuck-on")
 
 
 ControllerFactory = Callable[[Vehicle, np.ndarray, np.ndarray, SimOptions], object]
@@ -114,10 +124,13 @@ def run_sim(opts: SimOptions, progress: Callable[[int, int], None] | None = None
     x0, x_ref = maneuver(v.dof, opts.maneuver)
     plant = Plant(v, x0, PlantConfig(seed=opts.seed, noise=opts.noise, truth_errors=opts.truth_errors))
     for tid in opts.failed:
-        plant.inject(ThrusterFailure(tid, start_time_s=opts.failure_time_s))
-    # the mask the controller knows: the failed set once the failures have occurred
-    told = opts.failure_time_s <= 0 or not opts.failed
-    mask = failed_mask if told else v.mask([])
+        plant.inject(ThrusterFailure(tid, mode=opts.failure_mode, start_time_s=opts.failure_time_s))
+    if opts.failure_mode != "stuck-off":
+        failed_mask = v.mask([])  # the oracle tells stuck-off masks only (stuck-on: not in the MPC yet)
+    # the mask the controller knows: the failed set once the failures have occurred (oracle), or
+    # what the FDI has isolated
+    told = opts.failure_time_s <= 0 or not opts.failed or not opts.announce
+    mask = failed_mask if told and opts.announce else v.mask([])
     ctrl = CONTROLLERS[opts.controller](v, mask, x_ref, opts)
     n = int(round(opts.duration_s / v.period))
     ts, X, U = [plant.t], [plant.x.copy()], []
@@ -126,15 +139,21 @@ def run_sim(opts: SimOptions, progress: Callable[[int, int], None] | None = None
     wall = time.perf_counter()
     x_est = plant.x.copy()
     kf = None
+    m = plant.measure()
+    fdi, fdi_kf = FDI(v), Estimator(v)  # the satellite's FDI on its own filter's rate
     if opts.estimator == "kf":
-        from satellite_fw.gnc.estimator import Estimator  # the satellite's filter, not a copy
-
-        kf = Estimator(v)
-        m = plant.measure()
+        kf = fdi_kf
         x_est = kf.step(None, mask, m.position, m.attitude, m.rate, m.gyro, m.fix)
+    else:
+        fdi_kf.step(None, mask, m.position, m.attitude, m.rate, m.gyro, m.fix)
+    fdi.update(plant.t, None, mask, fdi_kf.rate)
+    first_cmd = {tid: None for tid in opts.failed}  # first commanded firing at/after injection [s]
     for k in range(n):
         if not told and plant.t >= opts.failure_time_s - 1e-9:
             told, mask = True, failed_mask
+            ctrl = CONTROLLERS[opts.controller](v, mask, x_ref, opts)
+        if not opts.announce and np.any(fdi.stuck_off != mask):
+            mask = fdi.stuck_off.copy()  # the FDI's isolation reaches the controller
             ctrl = CONTROLLERS[opts.controller](v, mask, x_ref, opts)
         Xe.append(np.asarray(x_est, float).copy())
         raw = np.asarray(ctrl.step(k, plant.t, x_est), float)
@@ -143,14 +162,20 @@ def run_sim(opts: SimOptions, progress: Callable[[int, int], None] | None = None
         forces = np.where(mask, 0.0, raw)
         masked += bool(np.any(raw[mask] != 0.0))
         res = plant.step(v.on_times(forces))
+        for tid in first_cmd:
+            if first_cmd[tid] is None and res.t - v.period >= opts.failure_time_s - 1e-9 \
+                    and res.on_times[tid - 1] > 0:
+                first_cmd[tid] = res.t - v.period
         U.append(raw)
         ts.append(res.t)
         X.append(res.truth)
+        m = res.measurement
         if kf is None:
             x_est = _estimate(v, res, opts)
+            fdi_kf.step(res.on_times, mask, m.position, m.attitude, m.rate, m.gyro, m.fix)
         else:
-            m = res.measurement
             x_est = kf.step(res.on_times, mask, m.position, m.attitude, m.rate, m.gyro, m.fix)
+        fdi.update(res.t, res.on_times, mask, fdi_kf.rate)
         if progress:
             progress(k + 1, n)
     wall = time.perf_counter() - wall
@@ -161,6 +186,8 @@ def run_sim(opts: SimOptions, progress: Callable[[int, int], None] | None = None
               "prediction": opts.prediction, "seed": opts.seed, "estimator": opts.estimator,
               "failure_time_s": opts.failure_time_s, "safety_mask_acted": masked,
               "noise": opts.noise, "truth_errors": opts.truth_errors,
+              "failure_mode": opts.failure_mode, "announced": opts.announce,
+              "fdi": fdi_summary(fdi, opts, first_cmd),
               "estimate_rms": estimate_rms(v.dof, t, X, np.array(Xe)),
               "wall_time_s": round(wall, 3),
               "real_time_factor": round(opts.duration_s / wall, 1) if wall > 0 else None})
@@ -171,6 +198,30 @@ def run_sim(opts: SimOptions, progress: Callable[[int, int], None] | None = None
     if callable(extra):
         s.update(extra())
     return SimResult(t, X, np.array(U), x_ref, s, ctrl)
+
+
+def fdi_summary(fdi: FDI, opts: SimOptions, first_cmd: dict) -> dict:
+    """The run summary's ``fdi`` (SPEC 6b): one event per injected failure (``detected_s``: the first
+    alarm at or after the injection; ``isolated_s`` / ``isolated_as``: the first isolation naming the
+    thruster; ``first_commanded_s``: the start of its first commanded firing at or after the
+    injection), ``false_alarms`` (alarms before the injection, or in a run without failures, plus
+    isolations naming a thruster that was not failed) and ``missed`` (failures not isolated in their
+    mode by the end of the run)."""
+    t_f = opts.failure_time_s
+    events = []
+    for tid in opts.failed:
+        det = next((a for a in fdi.alarms if a >= t_f - 1e-9), None)
+        iso = next((i for i in fdi.isolations if i.thruster == tid), None)
+        events.append({"thruster": tid, "mode": opts.failure_mode, "injected_s": t_f,
+                       "first_commanded_s": first_cmd.get(tid), "detected_s": det,
+                       "isolated_s": None if iso is None else iso.t,
+                       "isolated_as": None if iso is None else iso.mode})
+    early = [a for a in fdi.alarms if not opts.failed or a < t_f - 1e-9]
+    wrong = [i for i in fdi.isolations if i.thruster not in opts.failed]
+    return {"events": events, "false_alarms": len(early) + len(wrong),
+            "missed": sum(e["isolated_as"] != e["mode"] for e in events), "held_periods": fdi.held,
+            "isolations": [{"thruster": i.thruster, "mode": i.mode, "t_s": i.t, "onset_s": i.onset_s,
+                            "margin": round(i.margin, 1)} for i in fdi.isolations]}
 
 
 def _estimate(v: Vehicle, res, opts: SimOptions) -> np.ndarray:

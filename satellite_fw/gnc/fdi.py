@@ -1,0 +1,200 @@
+"""On-board fault detection and isolation (FDI) of the thrusters: Python reference.
+
+Inputs per control period k (what the satellite already has): the on-times it commanded
+tau_k [s] per thruster, the vehicle's influence coefficients (torque per newton l_i [m], peak
+thrust F [N], inertia J [kg m^2]) and the estimator's body rate omega_k [rad/s] (the mean of
+the coast gyro samples after the last valve closed, minus the bias estimate; see
+satellite_fw.gnc.estimator). The residual is the measured minus the predicted rate change:
+
+    r_k = (omega_{k+1} - omega_k) - [ J^-1 sum_i F tau_i l_i  -  J^-1 (omega_k x J omega_k) T ]
+
+Under "nominal" r_k ~ N(0, S_k) with (gyro white noise sigma_g per sample, n_k coast samples,
+relative impulse spread s_t of the vehicle's [truth] class: thrust scale, direction, inertia)
+
+    S_k = sigma_g^2 (1/n_k + 1/n_{k+1}) I  +  s_t^2 sum_i g_i g_i^T,   g_i = J^-1 F tau_i l_i.
+
+Detection: windowed chi-square, D_k = sum_{j=k-W+1..k} r_j^T S_j^-1 r_j  >  chi2_{1-p}(W m)
+(m = rate axes), the residual of the health the FDI currently believes.
+
+Isolation (Wilson & Sutter style: each thruster's firing periods against its idle ones, so
+thrusters with the same torque are told apart by *when* they fired): hypothesis h = (thruster
+i, mode, onset o) changes the predicted rate change of periods j >= o by a signature
+    stuck-off:  s_j = -g_i(tau_j)                     (non-zero only where i was commanded)
+    stuck-on :  s_j = a_i (T + m_{j+1} - m_j) - g_i   (a_i = J^-1 F l_i: open all period;
+                                                       m_j = mean time of period j's coast samples)
+log-likelihood over the isolation window L_h = -1/2 sum_j (r_j - s_j)^T S_j^-1 (r_j - s_j);
+"nominal" is s = 0. After an alarm, the best (i, mode) maximised over the onset is declared
+when it beats nominal and every other (thruster, mode) by a log-likelihood ratio lambda.
+Rate residuals only (the velocity channel is left for later): two thrusters fired together
+in every informative period stay ambiguous and nothing is declared.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim_plant.vehicle import Vehicle
+
+HEALTH = ("nominal", "stuck-off", "stuck-on")
+
+
+def _chi2_isf(p: float, dof: int) -> float:
+    """Upper-tail chi-square quantile (threshold constant; computed once at configuration)."""
+    from scipy.stats import chi2
+
+    return float(chi2.isf(p, dof))
+
+
+@dataclass(frozen=True)
+class FDIConfig:
+    """W : detection window [periods]. W_iso : isolation window [periods]. p_false : false-alarm
+    probability of one detection test. llr : isolation log-likelihood ratio threshold [nats].
+    sigma_gyro : gyro white noise per sample [rad/s]. n_gyro : gyro samples per period.
+    impulse_sigma : relative 1-sigma of a commanded rate impulse (thrust scale, direction,
+    inertia of the vehicle's [truth] class). rate_limit : above this body rate [rad/s] (a rotation
+    of more than ~0.5 rad per period, e.g. a vehicle spun up by a stuck-on valve) the one-period
+    gyroscopic prediction is not trusted: the FDI holds (no test, no new isolation)."""
+
+    sigma_gyro: float
+    n_gyro: int
+    impulse_sigma: float
+    W: int = 3
+    W_iso: int = 8
+    p_false: float = 1e-9
+    llr: float = 12.0
+    rate_limit: float = np.radians(30.0)
+
+
+def fdi_config(v: Vehicle, **kw) -> FDIConfig:
+    """The FDI's tuning from the vehicle's [sensors] and [truth] classes (floors as the estimator)."""
+    s, t = v.sensors, v.truth
+    st = float(np.sqrt(t.thrust_scale_sigma ** 2 + np.radians(t.direction_error_deg) ** 2
+                       + t.inertia_scale_sigma ** 2))
+    return FDIConfig(sigma_gyro=np.radians(max(s.rate_deg_s, 1e-3)), n_gyro=int(s.gyro_samples_per_period),
+                     impulse_sigma=max(st, 0.01), **kw)
+
+
+@dataclass
+class Isolation:
+    """A declared fault: 1-based thruster id, mode ("stuck-off" | "stuck-on"), time [s sim] of the
+    declaration, onset estimate [s sim] and the log-likelihood margin [nats] over the runner-up."""
+
+    thruster: int
+    mode: str
+    t: float
+    onset_s: float
+    margin: float
+
+
+class FDI:
+    """Thruster FDI over the estimator's rate. Call ``update`` once per period after the estimator."""
+
+    def __init__(self, vehicle: Vehicle, cfg: FDIConfig | None = None):
+        self.v = vehicle
+        self.cfg = cfg or fdi_config(vehicle)
+        c = self.cfg
+        self.threshold = _chi2_isf(c.p_false, c.W * self.m)
+        J = np.asarray(vehicle.inertia, float)
+        self.a = vehicle.peak_thrust * vehicle.torques / J  # (n, m): rate accel of an open valve [rad/s^2]
+        self.health = np.array(["nominal"] * vehicle.n_thrusters, dtype=object)
+        self.buf: list[dict] = []
+        self.prev = None  # (t, omega, n_coast, m_coast) of the last period
+        self.alarm = False
+        self.alarms: list[float] = []  # rising edges of the detection test [s sim]
+        self.isolations: list[Isolation] = []
+        self.held = 0  # periods held above rate_limit
+
+    @property
+    def m(self) -> int:
+        return 3 if self.v.dof == 6 else 1
+
+    @property
+    def stuck_off(self) -> np.ndarray:
+        """Mask of thrusters isolated stuck-off (what the controller is given)."""
+        return self.health == "stuck-off"
+
+    def _coast(self, on_times: np.ndarray | None, mask: np.ndarray) -> tuple[int, float]:
+        """(number, mean time [s from period start]) of the coast gyro samples the estimator averaged
+        (the same rule as satellite_fw.gnc.estimator.Estimator.step)."""
+        n, T = self.cfg.n_gyro, self.v.period
+        dt = T / n
+        t_last = 0.0 if on_times is None else float(np.max(np.where(mask, 0.0, on_times), initial=0.0))
+        j0 = min(n - 1, max(0, int(np.ceil(t_last / dt - 1e-9)) - 1))
+        return n - j0, dt * (j0 + 1 + n) / 2
+
+    def update(self, t: float, on_times: np.ndarray | None, mask: np.ndarray, omega: np.ndarray) -> None:
+        """One period ending at ``t`` [s sim]: ``on_times`` [s] the period's commanded on-times (None
+        for the estimator's first call), ``mask`` the known-failed mask the estimator used,
+        ``omega`` the estimator's body rate at the period end [rad/s] (3 or 1 values)."""
+        w = np.asarray(omega, float).reshape(self.m)
+        n_c, m_c = self._coast(on_times, mask)
+        prev, self.prev = self.prev, (t, w, n_c, m_c)
+        if prev is None or on_times is None:
+            return
+        v, c, T = self.v, self.cfg, self.v.period
+        tau = np.asarray(on_times, float).copy()
+        on = self.health == "stuck-on"
+        tau[self.stuck_off] = 0.0
+        g = self.a * tau[:, None]  # (n, m) rate change per thruster [rad/s]
+        alpha_on = self.a * (T + m_c - prev[3])  # (n, m) rate change of a valve open all period
+        pred = g[~on].sum(axis=0) + alpha_on[on].sum(axis=0)
+        S = c.sigma_gyro ** 2 * (1 / n_c + 1 / prev[2]) * np.eye(self.m) + c.impulse_sigma ** 2 * (g.T @ g)
+        if v.dof == 6:
+            # gyroscopic term at the midpoint rate; half of it as model uncertainty (large rates)
+            J = np.asarray(v.inertia, float)
+            wm = prev[1] + pred / 2
+            gyro = np.cross(wm, J * wm) / J * T
+            pred = pred - gyro
+            S = S + np.diag((c.impulse_sigma * gyro) ** 2 + (0.5 * np.cross(pred, J * pred) / J * T) ** 2)
+        r = (w - prev[1]) - pred
+        if max(np.linalg.norm(w), np.linalg.norm(prev[1])) > c.rate_limit:
+            self.held += 1
+            self.buf.clear()
+            self.alarm = False
+            return
+        Si = np.linalg.inv(S)
+        # (2, n, m): stuck-off, stuck-on signatures; the onset period of a stuck-on valve: open from
+        # the period start to the coast mean time m_k (the previous coast had no extra thrust)
+        sig = np.stack([-g, alpha_on - g])
+        sig_first = np.stack([-g, self.a * m_c - g])
+        self.buf.append({"t": t, "t0": t - T, "r": r, "Si": Si, "sig": sig, "sig_first": sig_first})
+        self.buf = self.buf[-max(c.W, c.W_iso):]
+        D = sum(float(b["r"] @ b["Si"] @ b["r"]) for b in self.buf[-c.W:])
+        was, self.alarm = self.alarm, D > self.threshold
+        if self.alarm and not was:
+            self.alarms.append(t)
+        if self.alarm:
+            self._isolate(t)
+
+    def _isolate(self, t: float) -> None:
+        """Likelihood over (thruster, mode, onset) in the isolation window; declare the best when
+        it leads nominal and every other (thruster, mode) by ``llr`` nats."""
+        buf = self.buf[-self.cfg.W_iso:]
+        # per period j: quadratic terms  q0_j = r^T Si r,  q_h,j = (r - s)^T Si (r - s)
+        q0 = np.array([b["r"] @ b["Si"] @ b["r"] for b in buf])
+        Si = np.stack([b["Si"] for b in buf])
+        d = np.stack([b["r"][None, None, :] - b["sig"] for b in buf])  # (K, 2, n, m)
+        qh = np.einsum("kabi,kij,kabj->kab", d, Si, d)  # (K, 2, n)
+        d1 = np.stack([b["r"][None, None, :] - b["sig_first"] for b in buf])
+        q1 = np.einsum("kabi,kij,kabj->kab", d1, Si, d1)  # as the onset period
+        K = len(buf)
+        # onset o: periods < o nominal, o the onset period, > o faulty;
+        # L = -1/2 (sum_{j<o} q0 + q1_o + sum_{j>o} qh)
+        c0 = np.concatenate([[0.0], np.cumsum(q0)])  # prefix sums of q0
+        ch = np.concatenate([np.zeros((1,) + qh.shape[1:]), np.cumsum(qh[::-1], axis=0)])[::-1]  # suffix
+        L = -0.5 * (c0[:K, None, None] + q1 + ch[1:K + 1])  # (onset, mode, thruster)
+        best_o = np.argmax(L, axis=0)
+        Lb = np.max(L, axis=0)  # (mode, thruster)
+        Lb[0, self.health != "nominal"] = -np.inf  # already isolated: not a new hypothesis
+        Lb[1, self.health != "nominal"] = -np.inf
+        L_nom = -0.5 * c0[K]
+        flat = np.sort(Lb.ravel())[::-1]
+        mode, i = np.unravel_index(int(np.argmax(Lb)), Lb.shape)
+        margin = float(flat[0] - max(L_nom, flat[1]))
+        if margin > self.cfg.llr:
+            self.health[i] = HEALTH[1 + mode]
+            self.isolations.append(Isolation(int(i) + 1, HEALTH[1 + mode], t, buf[best_o[mode, i]]["t0"], margin))
+            self.buf.clear()
+            self.alarm = False
