@@ -24,5 +24,6 @@ def test_sim_runs_and_plots(controller, tmp_path, capsys):
 
 
 def test_piecewise_refusal_is_a_clean_cli_error(capsys):
-    assert main(["sim", "--controller", "piecewise", "--failed", "1,9", "--duration", "5", "--json"]) == 2
+    assert main(["sim", "--controller", "piecewise", "--failed", "1,9", "--duration", "5", "--json",
+                 "--announce-failures"]) == 2
     assert "needs two body torques and one body force" in capsys.readouterr().err
