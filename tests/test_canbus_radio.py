@@ -26,7 +26,7 @@ from protocol.can_hub import CanHub, arrival_summary
 from testbed.hil import scenario as scn
 from testbed.hil.orchestrator import FIRMWARE_BIN, run_hil
 
-THREE = scn.load(scn.SCENARIO_DIR / "3dof_thr5.toml")
+THREE = scn.ideal(scn.load(scn.SCENARIO_DIR / "3dof_thr5.toml"))  # noise-free: compares transports on one plant
 
 
 def _wait_open(hub: CanHub, names) -> None:
