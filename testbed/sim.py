@@ -218,6 +218,7 @@ def fdi_summary(fdi: FDI, opts: SimOptions, first_cmd: dict) -> dict:
                        "isolated_as": None if iso is None else iso.mode})
     early = [a for a in fdi.alarms if not opts.failed or a < t_f - 1e-9]
     wrong = [i for i in fdi.isolations if i.thruster not in opts.failed]
+    wrong = [i for i in wrong if i.t not in early]  # an isolation without an alarm is its own detection
     return {"events": events, "false_alarms": len(early) + len(wrong),
             "missed": sum(e["isolated_as"] != e["mode"] for e in events), "held_periods": fdi.held,
             "isolations": [{"thruster": i.thruster, "mode": i.mode, "t_s": i.t, "onset_s": i.onset_s,

@@ -14,7 +14,9 @@ relative impulse spread s_t of the vehicle's [truth] class: thrust scale, direct
     S_k = sigma_g^2 (1/n_k + 1/n_{k+1}) I  +  s_t^2 sum_i g_i g_i^T,   g_i = J^-1 F tau_i l_i.
 
 Detection: windowed chi-square, D_k = sum_{j=k-W+1..k} r_j^T S_j^-1 r_j  >  chi2_{1-p}(W m)
-(m = rate axes), the residual of the health the FDI currently believes.
+(m = rate axes), the residual of the health the FDI currently believes; short firings whose
+missing impulse hides in the noise are caught by the isolation likelihood itself (below, with a
+higher threshold), evaluated every period.
 
 Isolation (Wilson & Sutter style: each thruster's firing periods against its idle ones, so
 thrusters with the same torque are told apart by *when* they fired): hypothesis h = (thruster
@@ -50,7 +52,10 @@ def _chi2_isf(p: float, dof: int) -> float:
 @dataclass(frozen=True)
 class FDIConfig:
     """W : detection window [periods]. W_iso : isolation window [periods]. p_false : false-alarm
-    probability of one detection test. llr : isolation log-likelihood ratio threshold [nats].
+    probability of one detection test. llr : isolation log-likelihood ratio threshold [nats] after
+    an alarm. llr_quiet : the same without an alarm (small firings that only add up over the
+    isolation window; for a fixed signature of energy d^2 the nominal LLR is N(-d^2/2, d^2), so
+    P(LLR > 20) <= Phi(-sqrt(40)) ~ 1e-10 per hypothesis and period).
     sigma_gyro : gyro white noise per sample [rad/s]. n_gyro : gyro samples per period.
     impulse_sigma : relative 1-sigma of a commanded rate impulse (thrust scale, direction,
     inertia of the vehicle's [truth] class). rate_limit : above this body rate [rad/s] (a rotation
@@ -64,6 +69,7 @@ class FDIConfig:
     W_iso: int = 8
     p_false: float = 1e-9
     llr: float = 12.0
+    llr_quiet: float = 20.0
     rate_limit: float = np.radians(30.0)
 
 
@@ -166,11 +172,13 @@ class FDI:
         if self.alarm and not was:
             self.alarms.append(t)
         if self.alarm:
-            self._isolate(t)
+            self._isolate(t, c.llr)
+        elif self._isolate(t, c.llr_quiet):
+            self.alarms.append(t)  # small firings accumulated: the isolation is the detection
 
-    def _isolate(self, t: float) -> None:
+    def _isolate(self, t: float, llr: float) -> bool:
         """Likelihood over (thruster, mode, onset) in the isolation window; declare the best when
-        it leads nominal and every other (thruster, mode) by ``llr`` nats."""
+        it leads nominal and every other (thruster, mode) by ``llr`` nats. True if declared."""
         buf = self.buf[-self.cfg.W_iso:]
         # per period j: quadratic terms  q0_j = r^T Si r,  q_h,j = (r - s)^T Si (r - s)
         q0 = np.array([b["r"] @ b["Si"] @ b["r"] for b in buf])
@@ -193,8 +201,10 @@ class FDI:
         flat = np.sort(Lb.ravel())[::-1]
         mode, i = np.unravel_index(int(np.argmax(Lb)), Lb.shape)
         margin = float(flat[0] - max(L_nom, flat[1]))
-        if margin > self.cfg.llr:
-            self.health[i] = HEALTH[1 + mode]
-            self.isolations.append(Isolation(int(i) + 1, HEALTH[1 + mode], t, buf[best_o[mode, i]]["t0"], margin))
-            self.buf.clear()
-            self.alarm = False
+        if margin <= llr:
+            return False
+        self.health[i] = HEALTH[1 + mode]
+        self.isolations.append(Isolation(int(i) + 1, HEALTH[1 + mode], t, buf[best_o[mode, i]]["t0"], margin))
+        self.buf.clear()
+        self.alarm = False
+        return True
