@@ -50,3 +50,13 @@ def test_bad_fdi_inputs_exit_2_one_line(argv, what, capsys):
     assert main(["sim", "--duration", "5", *argv]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and what in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("dof", [1, 2, 3, 9, 15])
+@pytest.mark.parametrize("p", [0.05, 1e-6, 1e-9])
+def test_detection_threshold_is_the_chi_square_quantile(dof, p):
+    from scipy.stats import chi2
+
+    from satellite_fw.gnc.fdi import _chi2_isf
+
+    assert _chi2_isf(p, dof) == pytest.approx(chi2.isf(p, dof), rel=1e-9)  # reference: scipy.stats

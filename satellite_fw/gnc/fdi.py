@@ -33,6 +33,7 @@ in every informative period stay ambiguous and nothing is declared.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,11 +43,26 @@ from sim_plant.vehicle import Vehicle
 HEALTH = ("nominal", "stuck-off", "stuck-on")
 
 
-def _chi2_isf(p: float, dof: int) -> float:
-    """Upper-tail chi-square quantile (threshold constant; computed once at configuration)."""
-    from scipy.stats import chi2
+def _chi2_sf(x: float, k: int) -> float:
+    """P(X > x) for X ~ chi-square with k (integer) degrees of freedom, closed form with y = x/2:
+    even k: e^-y sum_{j<k/2} y^j / j!;  odd k: erfc(sqrt y) + e^-y sum_{j=1..(k-1)/2} y^(j-1/2) / G(j+1/2)."""
+    y = x / 2.0
+    if k % 2 == 0:
+        return sum(math.exp(j * math.log(y) - y - math.lgamma(j + 1)) if y > 0 else float(j == 0)
+                   for j in range(k // 2))
+    tail = sum(math.exp((j - 0.5) * math.log(y) - y - math.lgamma(j + 0.5)) for j in range(1, (k + 1) // 2)) \
+        if y > 0 else 0.0
+    return math.erfc(math.sqrt(y)) + tail
 
-    return float(chi2.isf(p, dof))
+
+def _chi2_isf(p: float, dof: int) -> float:
+    """Upper-tail chi-square quantile x with P(X > x) = p (bisection on ``_chi2_sf``; the threshold
+    constant, computed once at configuration)."""
+    lo, hi = 0.0, 10.0 * dof + 200.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _chi2_sf(mid, dof) > p else (lo, mid)
+    return 0.5 * (lo + hi)
 
 
 @dataclass(frozen=True)
