@@ -139,14 +139,14 @@ def run_sim(opts: SimOptions, progress: Callable[[int, int], None] | None = None
     wall = time.perf_counter()
     x_est = plant.x.copy()
     kf = None
-    m = plant.measure()
     fdi, fdi_kf = FDI(v), Estimator(v)  # the satellite's FDI on its own filter's rate
     if opts.estimator == "kf":
         kf = fdi_kf
+        m = plant.measure()
         x_est = kf.step(None, mask, m.position, m.attitude, m.rate, m.gyro, m.fix)
-    else:
-        fdi_kf.step(None, mask, m.position, m.attitude, m.rate, m.gyro, m.fix)
-    fdi.update(plant.t, None, mask, fdi_kf.rate)
+        fdi.update(plant.t, None, mask, fdi_kf.rate)
+    # (with the truth estimator the FDI's filter starts on the first period's measurement: no extra
+    # plant.measure(), so the noise stream is the one the runs before the FDI drew)
     first_cmd = {tid: None for tid in opts.failed}  # first commanded firing at/after injection [s]
     for k in range(n):
         if not told and plant.t >= opts.failure_time_s - 1e-9:
@@ -172,10 +172,12 @@ def run_sim(opts: SimOptions, progress: Callable[[int, int], None] | None = None
         m = res.measurement
         if kf is None:
             x_est = _estimate(v, res, opts)
-            fdi_kf.step(res.on_times, mask, m.position, m.attitude, m.rate, m.gyro, m.fix)
+            first = not fdi_kf.valid
+            fdi_kf.step(None if first else res.on_times, mask, m.position, m.attitude, m.rate, m.gyro, m.fix)
         else:
+            first = False
             x_est = kf.step(res.on_times, mask, m.position, m.attitude, m.rate, m.gyro, m.fix)
-        fdi.update(res.t, res.on_times, mask, fdi_kf.rate)
+        fdi.update(res.t, None if first else res.on_times, mask, fdi_kf.rate)
         if progress:
             progress(k + 1, n)
     wall = time.perf_counter() - wall
