@@ -20,7 +20,9 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import signal
 import socket
+import threading
 import time
 import traceback
 from collections.abc import Callable
@@ -216,34 +218,75 @@ def run_campaign(settings: CampaignSettings, specs: list[RunSpec], out: Path, jo
     return res
 
 
+class _CtrlC:
+    """Ctrl-C as a flag the driving loop polls, not an exception raised at any bytecode.
+
+    ``concurrent.futures.wait`` takes every future's lock in turn; a KeyboardInterrupt raised
+    half-way leaves some held, and the pool's manager thread then blocks on them for ever (the
+    campaign hung after Ctrl-C about once in a CI run). In the main thread SIGINT only sets the
+    flag; the loop raises KeyboardInterrupt itself between waits of at most ``POLL_S``."""
+
+    POLL_S = 0.2
+
+    def __init__(self):
+        self.hit = False
+        self._old = None
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            self._old = signal.signal(signal.SIGINT, self._set)
+        return self
+
+    def _set(self, signum, frame) -> None:
+        self.hit = True
+
+    def check(self) -> None:
+        if self.hit:
+            raise KeyboardInterrupt
+
+    def __exit__(self, *exc) -> None:
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+
+
 def _drive(ex, settings: CampaignSettings, todo: list[RunSpec], record, res: CampaignRun) -> None:
     """Submit every run, record results as they come, resubmit runs whose worker died."""
     attempts = dict.fromkeys((s.key for s in todo), 1)
-    futs = {ex.submit(run_one, settings, s): s for s in todo}
-    try:
-        while futs:
-            done, _ = wait(list(futs), return_when=FIRST_COMPLETED)
-            for f in done:
-                spec = futs.pop(f)
-                try:
-                    rec = f.result()
-                except CancelledError:
-                    continue
-                except Exception as e:  # noqa: BLE001 (a worker died or the task failed: retry or record)
-                    if ex.lost(e) and attempts[spec.key] < MAX_ATTEMPTS:
-                        attempts[spec.key] += 1
-                        res.retried += 1
-                        futs[ex.submit(run_one, settings, spec)] = spec
-                        continue
-                    rec = run_error(settings, spec, code_version(), e)
-                    rec["attempts"] = attempts[spec.key]
-                record(rec)
-    except BaseException:  # Ctrl-C (or a bug here): stop the workers now, keep what is written
-        for f in futs:
-            f.cancel()
-        ex.interrupt()
-        raise
+    futs: dict = {}
+    with _CtrlC() as ctrl_c:
+        try:
+            for s in todo:
+                ctrl_c.check()
+                futs[ex.submit(run_one, settings, s)] = s
+            _collect(ex, settings, futs, attempts, record, res, ctrl_c)
+        except BaseException:  # Ctrl-C (or a bug here): stop the workers now, keep what is written
+            for f in futs:
+                f.cancel()
+            ex.interrupt()
+            raise
     ex.close()
+
+
+def _collect(ex, settings: CampaignSettings, futs: dict, attempts: dict, record, res: CampaignRun, ctrl_c) -> None:
+    """Record results as they come; resubmit runs whose worker died (up to MAX_ATTEMPTS)."""
+    while futs:
+        ctrl_c.check()
+        done, _ = wait(list(futs), timeout=ctrl_c.POLL_S, return_when=FIRST_COMPLETED)
+        for f in done:
+            spec = futs.pop(f)
+            try:
+                rec = f.result()
+            except CancelledError:
+                continue
+            except Exception as e:  # noqa: BLE001 (a worker died or the task failed: retry or record)
+                if ex.lost(e) and attempts[spec.key] < MAX_ATTEMPTS:
+                    attempts[spec.key] += 1
+                    res.retried += 1
+                    futs[ex.submit(run_one, settings, spec)] = spec
+                    continue
+                rec = run_error(settings, spec, code_version(), e)
+                rec["attempts"] = attempts[spec.key]
+            record(rec)
 
 
 def run_error(settings: CampaignSettings, spec: RunSpec, code: str, e: BaseException) -> dict:
