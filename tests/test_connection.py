@@ -198,10 +198,10 @@ def test_bad_endpoint_or_key_exits_2_with_one_line(tmp_path, module, extra, args
 # ------------------------------------------------------------------ the C firmware
 
 def _fw_or_skip():
+    """The firmware binary; the set-up always builds it, so a missing one fails (never skipped)."""
     from testbed.hil.orchestrator import FIRMWARE_BIN
 
-    if not os.access(FIRMWARE_BIN, os.X_OK):
-        pytest.skip("C firmware not built: make -C satellite_fw")
+    assert os.access(FIRMWARE_BIN, os.X_OK), f"C firmware not built ({FIRMWARE_BIN}): run scripts/setup.sh"
     return FIRMWARE_BIN
 
 

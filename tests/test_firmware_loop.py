@@ -48,7 +48,8 @@ def _both(sc, tmp_path):
 
 def _require_same_ground(fw, em):
     """Lockstep is deterministic: the ground answers both satellites alike (same verdicts, same number of
-    solves). Issue 11 item 8: this was an xfail, which skipped the only Python-against-C comparison.
+    solves). Issue 11 item 8: this used to be an expected-failure marker, which skipped the only
+    Python-against-C comparison.
     deadline_misses is not compared: it counts solves whose *wall* time exceeded c T - margin, a
     measurement of the machine, not an input of the lockstep physics."""
     assert fw["schedule_verdicts"] == em["schedule_verdicts"]
