@@ -19,13 +19,13 @@ override CFLAGS += -std=c11 -Wall -Wextra -Werror -D_POSIX_C_SOURCE=200809L -Iin
            -isystem $(GEN)/c -I$(GEN)/can -MMD -MP
 LDLIBS  := -lm
 
-CORE    := vehicle ontime sched_buf estimator bls pd alloc piecewise onboard commands safe_mode link_mon loop lawicel can_io mav_link keyfile conn_str
+CORE    := vehicle ontime sched_buf estimator fdi bls pd alloc piecewise onboard commands safe_mode link_mon loop lawicel can_io mav_link keyfile conn_str
 HAL     := hal_can_slcan hal_udp hal_serial hal_link
 CORE_O  := $(CORE:%=$(BUILD)/%.o) $(BUILD)/vehicle_gen.o $(BUILD)/tfr_can.o
 HAL_O   := $(HAL:%=$(BUILD)/%.o)
 # The on-board GN&C alone as a shared library: the Python-vs-C conformance test drives it with ctypes
 # (tests/test_gnc_conformance.py).
-GNC     := vehicle bls pd alloc piecewise onboard
+GNC     := vehicle bls pd alloc piecewise onboard fdi
 GNC_SO  := $(BUILD)/libtfr_gnc.so
 TESTS   := test_ontime test_sched_buf test_estimator test_lawicel test_loop test_mav_link test_commands test_conn_str
 TEST_BIN:= $(TESTS:%=$(BUILD)/tests/%)
@@ -40,7 +40,8 @@ $(BUILD)/gen/vehicle_gen.c: tools/gen_vehicle.py $(wildcard $(ROOT)/sim_plant/ve
                             $(ROOT)/sim_plant/vehicle.py $(ROOT)/satellite_fw/gnc/estimator.py \
                             $(ROOT)/satellite_fw/gnc/attitude_filter.py \
                             $(ROOT)/satellite_fw/gnc/pd.py $(ROOT)/satellite_fw/gnc/allocation.py \
-                            $(ROOT)/satellite_fw/gnc/piecewise.py $(ROOT)/satellite_fw/gnc/registry.py
+                            $(ROOT)/satellite_fw/gnc/piecewise.py $(ROOT)/satellite_fw/gnc/registry.py \
+                            $(ROOT)/satellite_fw/gnc/fdi.py
 	$(PYTHON) tools/gen_vehicle.py $@
 
 $(BUILD)/%.o: src/%.c $(GEN)/STAMP | $(BUILD)/gen/vehicle_gen.c

@@ -127,6 +127,8 @@ class FDI:
         self.alarms: list[float] = []  # rising edges of the detection test [s sim]
         self.isolations: list[Isolation] = []
         self.held = 0  # periods held above rate_limit
+        self.D = math.nan  # last detection statistic (NaN while held)
+        self.r_last = np.zeros(self.m)  # last rate residual [rad/s]
 
     @property
     def m(self) -> int:
@@ -171,10 +173,12 @@ class FDI:
             pred = pred - gyro
             S = S + np.diag((c.impulse_sigma * gyro) ** 2 + (0.5 * np.cross(pred, J * pred) / J * T) ** 2)
         r = (w - prev[1]) - pred
+        self.r_last = r
         if max(np.linalg.norm(w), np.linalg.norm(prev[1])) > c.rate_limit:
             self.held += 1
             self.buf.clear()
             self.alarm = False
+            self.D = math.nan
             return
         Si = np.linalg.inv(S)
         # (2, n, m): stuck-off, stuck-on signatures; the onset period of a stuck-on valve: open from
@@ -183,7 +187,7 @@ class FDI:
         sig_first = np.stack([-g, self.a * m_c - g])
         self.buf.append({"t": t, "t0": t - T, "r": r, "Si": Si, "sig": sig, "sig_first": sig_first})
         self.buf = self.buf[-max(c.W, c.W_iso):]
-        D = sum(float(b["r"] @ b["Si"] @ b["r"]) for b in self.buf[-c.W:])
+        D = self.D = sum(float(b["r"] @ b["Si"] @ b["r"]) for b in self.buf[-c.W:])
         was, self.alarm = self.alarm, D > self.threshold
         if self.alarm and not was:
             self.alarms.append(t)

@@ -18,6 +18,17 @@
 #define TFR_MAX_PAIRS 6
 #define TFR_STATE_MAX 13 /**< x[13] on the wire; 6DOF uses 13, 3DOF 6 */
 
+/** On-board FDI tuning (satellite_fw.gnc.fdi.fdi_config of the vehicle; fdi.h). */
+struct tfr_fdi_consts {
+    double sigma_gyro;           /**< gyro white noise per sample [rad/s] */
+    int n_gyro;                  /**< gyro samples per period */
+    double impulse_sigma;        /**< relative 1-sigma of a commanded rate impulse */
+    int W, W_iso;                /**< detection / isolation windows [periods] */
+    double threshold;            /**< chi2_{1-p}(W m): detection threshold */
+    double llr, llr_quiet;       /**< isolation margins after an alarm / without one [nats] */
+    double rate_limit;           /**< [rad/s] above this the FDI holds */
+};
+
 struct tfr_vehicle {
     const char *name;            /**< "6dof" | "3dof" */
     int dof;                     /**< 6 or 3 */
@@ -49,6 +60,7 @@ struct tfr_vehicle {
     double est_bias_walk;        /**< gyro bias random walk [rad/s/sqrt(s)] */
     double est_bias0_sigma_rad_s;/**< initial gyro bias 1-sigma [rad/s] */
     int n_gyro;                  /**< gyro samples (SENS_RATE frames) per period */
+    struct tfr_fdi_consts fdi;
 };
 
 extern const struct tfr_vehicle tfr_vehicles[];

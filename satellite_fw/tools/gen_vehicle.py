@@ -24,12 +24,14 @@ sys.path.insert(0, str(ROOT))
 
 from satellite_fw.gnc.allocation import PINV_RCOND, MixingAllocator  # noqa: E402
 from satellite_fw.gnc.estimator import estimator_config  # noqa: E402
+from satellite_fw.gnc.fdi import FDI  # noqa: E402
 from satellite_fw.gnc.pd import PDGains  # noqa: E402
 from satellite_fw.gnc.piecewise import LegTolerances, PiecewiseController  # noqa: E402
 from satellite_fw.gnc.registry import tuned_weights  # noqa: E402
 from sim_plant.vehicle import VEHICLE_FILES, load_vehicle  # noqa: E402
 
 MAX_THRUSTERS = 12
+FDI_MAX_BUF = 16  # include/fdi.h
 
 
 def _f(x: float) -> str:
@@ -51,6 +53,10 @@ def vehicle_c(name: str) -> str:
     torq = ",\n        ".join(_row(v.torques[i]) for i in range(n))
     mix = MixingAllocator(v).M  # (n_pairs, wrench rows): the very matrix the Python allocator uses
     mix_rows = ",\n        ".join(_row(mix[p], 6) for p in range(v.n_pairs))
+    fdi = FDI(v)  # the Python reference's tuning and its chi-square threshold
+    fc = fdi.cfg
+    if max(fc.W, fc.W_iso) > FDI_MAX_BUF:
+        raise SystemExit(f"gen_vehicle: FDI windows {fc.W}, {fc.W_iso} exceed FDI_MAX_BUF = {FDI_MAX_BUF}")
     pos = ", ".join(str(p) for p, _ in v.pairs)
     neg = ", ".join(str(q) for _, q in v.pairs)
     return f"""    {{ /* {v.source.relative_to(ROOT)} */
@@ -70,6 +76,9 @@ def vehicle_c(name: str) -> str:
         .est_sigma_att_rad = {_f(est.sigma_att)}, .est_sigma_gyro_rad_s = {_f(est.sigma_gyro)},
         .est_bias_walk = {_f(est.bias_walk)}, .est_bias0_sigma_rad_s = {_f(est.bias0_sigma)},
         .n_gyro = {est.n_gyro},
+        .fdi = {{.sigma_gyro = {_f(fc.sigma_gyro)}, .n_gyro = {fc.n_gyro}, .impulse_sigma = {_f(fc.impulse_sigma)},
+                .W = {fc.W}, .W_iso = {fc.W_iso}, .threshold = {_f(fdi.threshold)}, .llr = {_f(fc.llr)},
+                .llr_quiet = {_f(fc.llr_quiet)}, .rate_limit = {_f(fc.rate_limit)}}},
         .mix = {{
         {mix_rows}}},
         .tuned_weights = {_row(tuned_weights(v), 6)},

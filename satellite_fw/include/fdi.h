@@ -1,0 +1,79 @@
+/**
+ * @file fdi.h
+ * @brief On-board thruster fault detection and isolation (mirrors satellite_fw/gnc/fdi.py step by
+ *        step; tests/test_fdi_conformance.py holds the two to 1e-9 and identical verdicts).
+ *
+ * Per period, from what the satellite has: the on-times tau_i [s] it commanded, the influence
+ * coefficients a_i = F_peak l_i / J [rad/s^2] (vehicle TOML) and the estimator's body rate w [rad/s]
+ * (the coast mean after the last valve closed, minus the bias):
+ *   rate residual   r_k = (w_{k+1} - w_k) - pred_k,  pred_k = sum_{i nominal} a_i tau_i
+ *                   + sum_{i stuck-on} a_i (T + m_{k+1} - m_k) - (w_m x J w_m) / J T  (6DOF)
+ *   covariance      S_k = s_g^2 (1/n_k + 1/n_{k+1}) I + s_t^2 sum_i g_i g_i^T (+ gyroscopic terms)
+ *   detection       D_k = sum over the last W periods of r^T S^-1 r  >  chi2_{1-p}(W m)
+ *   isolation       L_h = -1/2 sum_j (r_j - s_j)^T S_j^-1 (r_j - s_j) over the last W_iso periods,
+ *                   h = (thruster, stuck-off | stuck-on, onset); the best (thruster, mode) is
+ *                   declared when it leads nominal and every other one by llr (alarm) or
+ *                   llr_quiet (no alarm) nats.
+ * Tuning (W, W_iso, thresholds, noise) is generated from satellite_fw.gnc.fdi.fdi_config (vehicle
+ * TOML) into struct tfr_vehicle.fdi. Pure, fixed memory (no heap), O(W_iso n m^2) per period.
+ */
+#ifndef TFR_FDI_H
+#define TFR_FDI_H
+
+#include <stdbool.h>
+#include <stdint.h>
+
+#include "vehicle.h"
+
+#define FDI_MAX_BUF 16 /**< periods held: max(W, W_iso) <= FDI_MAX_BUF (gen_vehicle.py checks) */
+
+enum fdi_health { FDI_NOMINAL = 0, FDI_STUCK_OFF = 1, FDI_STUCK_ON = 2 };
+
+/** One period of the isolation window: residual, its inverse covariance, the signatures. */
+struct fdi_period {
+    double t, t0;                              /**< period end / start [s sim] */
+    double r[3];                               /**< rate residual [rad/s] */
+    double Si[3][3];                           /**< S^-1 [(rad/s)^-2] */
+    double sig[2][TFR_MAX_THRUSTERS][3];       /**< [mode][thruster] signature, fault all period */
+    double sig_first[2][TFR_MAX_THRUSTERS][3]; /**< the same as the onset period */
+};
+
+struct fdi {
+    const struct tfr_vehicle *v;
+    int m;                                /**< rate axes: 3 (6DOF) or 1 (3DOF) */
+    double a[TFR_MAX_THRUSTERS][3];       /**< rate acceleration of an open valve [rad/s^2] */
+    uint8_t health[TFR_MAX_THRUSTERS];    /**< enum fdi_health */
+    struct fdi_period buf[FDI_MAX_BUF];
+    int n_buf;
+    bool have_prev;
+    double prev_t, prev_w[3], prev_m; /**< last period: end time, rate, coast mean time */
+    int prev_n;                       /**< last period's coast sample count */
+    bool alarm;
+    uint32_t n_alarms;                /**< rising edges of the test (and quiet isolations) */
+    double last_alarm_t;              /**< [s sim], NAN before the first */
+    double D;                         /**< last detection statistic (NAN when held) */
+    double r_last[3];                 /**< last residual */
+    double iso_t[TFR_MAX_THRUSTERS];       /**< declaration time [s sim]; NAN: not isolated */
+    double iso_onset[TFR_MAX_THRUSTERS];   /**< onset estimate [s sim] */
+    double iso_margin[TFR_MAX_THRUSTERS];  /**< log-likelihood margin over the runner-up [nats] */
+    int n_iso;
+    uint32_t held;                    /**< periods held above the rate limit */
+};
+
+void fdi_init(struct fdi *f, const struct tfr_vehicle *v);
+
+/**
+ * One period ending at t [s sim]: on_times[n_thrusters] [s] the period's commanded on-times (NULL for
+ * the estimator's first step), mask the known-failed bits the estimator used, omega[m] the
+ * estimator's rate at the period end [rad/s]. Returns the 1-based thruster isolated in this call,
+ * or 0.
+ */
+int fdi_update(struct fdi *f, double t, const double *on_times, uint16_t mask, const double *omega);
+
+/** Bits of the thrusters isolated in the given health state (bit i = thruster i+1). */
+uint16_t fdi_bits(const struct fdi *f, enum fdi_health h);
+
+/** sizeof(struct fdi), for the ctypes conformance test. */
+unsigned long fdi_sizeof(void);
+
+#endif

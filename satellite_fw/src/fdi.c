@@ -1,0 +1,265 @@
+/* Thruster FDI over the estimator's rate (fdi.h); mirrors satellite_fw/gnc/fdi.py operation by operation. */
+#include "fdi.h"
+
+#include <math.h>
+#include <string.h>
+
+unsigned long fdi_sizeof(void) { return (unsigned long)sizeof(struct fdi); }
+
+void fdi_init(struct fdi *f, const struct tfr_vehicle *v)
+{
+    memset(f, 0, sizeof *f);
+    f->v = v;
+    f->m = v->dof == 6 ? 3 : 1;
+    /* a_i = F_peak l_i / J: the rate acceleration of an open valve, per axis */
+    for (int i = 0; i < v->n_thrusters; i++)
+        for (int j = 0; j < f->m; j++) f->a[i][j] = v->peak_thrust_n * v->torque_per_n_m[i][j] / v->inertia_kg_m2[j];
+    f->last_alarm_t = NAN;
+    f->D = NAN;
+    for (int i = 0; i < TFR_MAX_THRUSTERS; i++) f->iso_t[i] = f->iso_onset[i] = f->iso_margin[i] = NAN;
+}
+
+uint16_t fdi_bits(const struct fdi *f, enum fdi_health h)
+{
+    uint16_t b = 0;
+    for (int i = 0; i < f->v->n_thrusters; i++)
+        if (f->health[i] == h) b = (uint16_t)(b | (1u << i));
+    return b;
+}
+
+/* Coast samples the estimator averaged (its rule, estimator.h): after the last valve closed,
+ * j0 = min(N-1, max(0, ceil(t_last / dt) - 1)); n = N - j0 samples with mean time dt (j0 + 1 + N) / 2. */
+static void coast(const struct fdi *f, const double *on, uint16_t mask, int *n_c, double *m_c)
+{
+    const struct tfr_vehicle *v = f->v;
+    int n = v->fdi.n_gyro;
+    double dt = v->period_s / n, t_last = 0.0;
+    if (on != NULL)
+        for (int i = 0; i < v->n_thrusters; i++) {
+            double x = (mask >> i & 1u) ? 0.0 : on[i];
+            if (x > t_last) t_last = x;
+        }
+    int j0 = (int)ceil(t_last / dt - 1e-9) - 1;
+    if (j0 < 0) j0 = 0;
+    if (j0 > n - 1) j0 = n - 1;
+    *n_c = n - j0;
+    *m_c = dt * (j0 + 1 + n) / 2;
+}
+
+static double quad(int m, const double *d, double Si[3][3]) /* d^T Si d */
+{
+    double s = 0.0;
+    for (int i = 0; i < m; i++) {
+        double row = 0.0;
+        for (int j = 0; j < m; j++) row += Si[i][j] * d[j];
+        s += d[i] * row;
+    }
+    return s;
+}
+
+static void inv3(double S[3][3], double Si[3][3]) /* adjugate / determinant (S symmetric PD) */
+{
+    double c00 = S[1][1] * S[2][2] - S[1][2] * S[2][1], c01 = S[1][2] * S[2][0] - S[1][0] * S[2][2];
+    double c02 = S[1][0] * S[2][1] - S[1][1] * S[2][0];
+    double det = S[0][0] * c00 + S[0][1] * c01 + S[0][2] * c02;
+    Si[0][0] = c00 / det;
+    Si[1][0] = c01 / det;
+    Si[2][0] = c02 / det;
+    Si[0][1] = (S[0][2] * S[2][1] - S[0][1] * S[2][2]) / det;
+    Si[1][1] = (S[0][0] * S[2][2] - S[0][2] * S[2][0]) / det;
+    Si[2][1] = (S[0][1] * S[2][0] - S[0][0] * S[2][1]) / det;
+    Si[0][2] = (S[0][1] * S[1][2] - S[0][2] * S[1][1]) / det;
+    Si[1][2] = (S[0][2] * S[1][0] - S[0][0] * S[1][2]) / det;
+    Si[2][2] = (S[0][0] * S[1][1] - S[0][1] * S[1][0]) / det;
+}
+
+static void cross(const double *a, const double *b, double *c)
+{
+    c[0] = a[1] * b[2] - a[2] * b[1];
+    c[1] = a[2] * b[0] - a[0] * b[2];
+    c[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+/* Likelihood over (thruster, mode, onset) in the isolation window: with q0_j = r^T Si r and
+ * q_h,j = (r - s)^T Si (r - s) (q1: the onset-period signature), onset o gives
+ *   L = -1/2 (sum_{j<o} q0_j + q1_o + sum_{j>o} q_h,j);
+ * the best (mode, thruster) over o is declared when it leads nominal (-1/2 sum q0) and every other
+ * (mode, thruster) by llr nats. Returns the 1-based thruster declared, or 0. */
+static int isolate(struct fdi *f, double t, double llr)
+{
+    const struct tfr_vehicle *v = f->v;
+    int n = v->n_thrusters, m = f->m, W = v->fdi.W_iso;
+    int K = f->n_buf < W ? f->n_buf : W;
+    const struct fdi_period *b = &f->buf[f->n_buf - K];
+    double c0[FDI_MAX_BUF + 1], q1[FDI_MAX_BUF][2][TFR_MAX_THRUSTERS], ch[FDI_MAX_BUF + 1][2][TFR_MAX_THRUSTERS];
+    c0[0] = 0.0;
+    for (int k = 0; k < K; k++) c0[k + 1] = c0[k] + quad(m, b[k].r, (double(*)[3])b[k].Si);
+    for (int a = 0; a < 2; a++)
+        for (int i = 0; i < n; i++) ch[K][a][i] = 0.0;
+    for (int k = K - 1; k >= 0; k--) /* suffix sums, accumulated from the end */
+        for (int a = 0; a < 2; a++)
+            for (int i = 0; i < n; i++) {
+                double d[3], d1[3];
+                for (int j = 0; j < m; j++) {
+                    d[j] = b[k].r[j] - b[k].sig[a][i][j];
+                    d1[j] = b[k].r[j] - b[k].sig_first[a][i][j];
+                }
+                ch[k][a][i] = (k == K - 1 ? 0.0 : ch[k + 1][a][i]) + quad(m, d, (double(*)[3])b[k].Si);
+                q1[k][a][i] = quad(m, d1, (double(*)[3])b[k].Si);
+            }
+    double Lb[2][TFR_MAX_THRUSTERS];
+    int best_o[2][TFR_MAX_THRUSTERS];
+    for (int a = 0; a < 2; a++)
+        for (int i = 0; i < n; i++) {
+            best_o[a][i] = 0;
+            Lb[a][i] = -INFINITY;
+            for (int o = 0; o < K; o++) {
+                double L = -0.5 * (c0[o] + q1[o][a][i] + ch[o + 1][a][i]);
+                if (L > Lb[a][i]) {
+                    Lb[a][i] = L;
+                    best_o[a][i] = o;
+                }
+            }
+            if (f->health[i] != FDI_NOMINAL) Lb[a][i] = -INFINITY; /* already isolated */
+        }
+    double L_nom = -0.5 * c0[K], first = -INFINITY, second = -INFINITY;
+    int ba = 0, bi = 0;
+    for (int a = 0; a < 2; a++) /* row-major order: the first maximum wins, as numpy's argmax */
+        for (int i = 0; i < n; i++) {
+            double L = Lb[a][i];
+            if (L > first) {
+                second = first;
+                first = L;
+                ba = a;
+                bi = i;
+            } else if (L > second) {
+                second = L;
+            }
+        }
+    double margin = first - (L_nom > second ? L_nom : second);
+    if (!(margin > llr)) return 0;
+    f->health[bi] = (uint8_t)(1 + ba);
+    f->iso_t[bi] = t;
+    f->iso_onset[bi] = b[best_o[ba][bi]].t0;
+    f->iso_margin[bi] = margin;
+    f->n_iso++;
+    f->n_buf = 0;
+    f->alarm = false;
+    return bi + 1;
+}
+
+int fdi_update(struct fdi *f, double t, const double *on_times, uint16_t mask, const double *omega)
+{
+    const struct tfr_vehicle *v = f->v;
+    const struct tfr_fdi_consts *c = &v->fdi;
+    int n = v->n_thrusters, m = f->m, n_c;
+    double m_c, T = v->period_s, w[3] = {0.0, 0.0, 0.0};
+    for (int j = 0; j < m; j++) w[j] = omega[j];
+    coast(f, on_times, mask, &n_c, &m_c);
+    bool had = f->have_prev;
+    double pw[3] = {f->prev_w[0], f->prev_w[1], f->prev_w[2]}, pm = f->prev_m;
+    int pn = f->prev_n;
+    f->have_prev = true;
+    f->prev_t = t;
+    memcpy(f->prev_w, w, sizeof w);
+    f->prev_n = n_c;
+    f->prev_m = m_c;
+    if (!had || on_times == NULL) return 0;
+
+    /* predicted rate change: nominal valves g_i = a_i tau_i, stuck-on ones open all period */
+    struct fdi_period p;
+    memset(&p, 0, sizeof p);
+    double g[TFR_MAX_THRUSTERS][3] = {{0}}, alpha_on[TFR_MAX_THRUSTERS][3] = {{0}}, pred[3] = {0, 0, 0};
+    double span = T + m_c - pm;
+    for (int i = 0; i < n; i++) {
+        double tau = f->health[i] == FDI_STUCK_OFF ? 0.0 : on_times[i];
+        for (int j = 0; j < m; j++) {
+            g[i][j] = f->a[i][j] * tau;
+            alpha_on[i][j] = f->a[i][j] * span;
+        }
+    }
+    double pg[3] = {0, 0, 0}, pa[3] = {0, 0, 0};
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j < m; j++) {
+            if (f->health[i] == FDI_STUCK_ON) pa[j] += alpha_on[i][j];
+            else pg[j] += g[i][j];
+        }
+    for (int j = 0; j < m; j++) pred[j] = pg[j] + pa[j];
+    /* S = s_g^2 (1/n_k + 1/n_{k+1}) I + s_t^2 g^T g */
+    double S[3][3] = {{0}}, sg = c->sigma_gyro * c->sigma_gyro * (1.0 / n_c + 1.0 / pn), st2 = c->impulse_sigma * c->impulse_sigma;
+    for (int j = 0; j < m; j++)
+        for (int l = 0; l < m; l++) {
+            double gg = 0.0;
+            for (int i = 0; i < n; i++) gg += g[i][j] * g[i][l];
+            S[j][l] = (j == l ? sg : 0.0) + st2 * gg;
+        }
+    if (v->dof == 6) {
+        /* gyroscopic term at the midpoint rate w_m = w_k + pred/2; half of it as model uncertainty */
+        const double *J = v->inertia_kg_m2;
+        double wm[3], Jw[3], cr[3], gyro[3], Jp[3], cp[3];
+        for (int j = 0; j < 3; j++) {
+            wm[j] = pw[j] + pred[j] / 2;
+            Jw[j] = J[j] * wm[j];
+        }
+        cross(wm, Jw, cr);
+        for (int j = 0; j < 3; j++) {
+            gyro[j] = cr[j] / J[j] * T;
+            pred[j] = pred[j] - gyro[j];
+        }
+        for (int j = 0; j < 3; j++) Jp[j] = J[j] * pred[j];
+        cross(pred, Jp, cp);
+        for (int j = 0; j < 3; j++) {
+            double e1 = c->impulse_sigma * gyro[j], e2 = 0.5 * cp[j] / J[j] * T;
+            S[j][j] = S[j][j] + (e1 * e1 + e2 * e2);
+        }
+    }
+    for (int j = 0; j < m; j++) p.r[j] = (w[j] - pw[j]) - pred[j];
+    memcpy(f->r_last, p.r, sizeof p.r);
+    double nw = 0.0, np = 0.0;
+    for (int j = 0; j < m; j++) {
+        nw += w[j] * w[j];
+        np += pw[j] * pw[j];
+    }
+    if ((sqrt(nw) > sqrt(np) ? sqrt(nw) : sqrt(np)) > c->rate_limit) {
+        f->held++;
+        f->n_buf = 0;
+        f->alarm = false;
+        f->D = NAN;
+        return 0;
+    }
+    if (m == 3) inv3(S, p.Si);
+    else p.Si[0][0] = 1.0 / S[0][0];
+    /* signatures: stuck-off s = -g_i; stuck-on s = a_i (T + m_{k+1} - m_k) - g_i, at the onset
+     * period a_i m_{k+1} - g_i (open from the period start) */
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j < m; j++) {
+            p.sig[0][i][j] = p.sig_first[0][i][j] = -g[i][j];
+            p.sig[1][i][j] = alpha_on[i][j] - g[i][j];
+            p.sig_first[1][i][j] = f->a[i][j] * m_c - g[i][j];
+        }
+    p.t = t;
+    p.t0 = t - T;
+    int keep = c->W > c->W_iso ? c->W : c->W_iso;
+    if (f->n_buf == keep) {
+        memmove(&f->buf[0], &f->buf[1], (size_t)(keep - 1) * sizeof f->buf[0]);
+        f->n_buf--;
+    }
+    f->buf[f->n_buf++] = p;
+    double D = 0.0;
+    for (int k = f->n_buf > c->W ? f->n_buf - c->W : 0; k < f->n_buf; k++)
+        D += quad(m, f->buf[k].r, f->buf[k].Si);
+    f->D = D;
+    bool was = f->alarm;
+    f->alarm = D > c->threshold;
+    if (f->alarm && !was) {
+        f->n_alarms++;
+        f->last_alarm_t = t;
+    }
+    if (f->alarm) return isolate(f, t, c->llr);
+    int got = isolate(f, t, c->llr_quiet);
+    if (got) { /* small firings accumulated: the isolation is the detection */
+        f->n_alarms++;
+        f->last_alarm_t = t;
+    }
+    return got;
+}

@@ -1,0 +1,121 @@
+"""Conformance of the C on-board FDI (satellite_fw/src/fdi.c) with its Python reference
+(satellite_fw/gnc/fdi.py): the same recorded inputs give the same verdicts (alarm edges, health,
+isolation time and onset, exactly) and the same residuals and statistics to 1e-9.
+
+Recorded inputs: the (time, commanded on-times, known mask, estimator rate) sequence the FDI saw in
+noisy `tfr-hil sim` runs with truth errors (stuck-off and stuck-on failures, 6DOF and 3DOF, and a
+nominal flight), replayed into a fresh Python FDI and a fresh C one (fdi_init / fdi_update through
+ctypes on satellite_fw/build/libtfr_gnc.so). Expected values: the Python reference itself; each
+failure case must also isolate the injected thruster, so the isolation path is compared.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import testbed.sim as sim
+from satellite_fw.gnc.fdi import FDI, HEALTH
+from sim_plant.vehicle import load_vehicle
+
+LIB = Path(__file__).resolve().parents[1] / "satellite_fw" / "build" / "libtfr_gnc.so"
+pytestmark = pytest.mark.skipif(not os.access(LIB, os.R_OK), reason="libtfr_gnc.so not built: make -C satellite_fw")
+MAXT, MAXB = 12, 16
+
+
+class Period(ctypes.Structure):
+    _fields_ = [("t", ctypes.c_double), ("t0", ctypes.c_double), ("r", ctypes.c_double * 3),
+                ("Si", (ctypes.c_double * 3) * 3), ("sig", ((ctypes.c_double * 3) * MAXT) * 2),
+                ("sig_first", ((ctypes.c_double * 3) * MAXT) * 2)]
+
+
+class CFdi(ctypes.Structure):
+    """struct fdi of include/fdi.h (its size is checked against fdi_sizeof)."""
+
+    _fields_ = [("v", ctypes.c_void_p), ("m", ctypes.c_int), ("a", (ctypes.c_double * 3) * MAXT),
+                ("health", ctypes.c_uint8 * MAXT), ("buf", Period * MAXB), ("n_buf", ctypes.c_int),
+                ("have_prev", ctypes.c_bool), ("prev_t", ctypes.c_double), ("prev_w", ctypes.c_double * 3),
+                ("prev_m", ctypes.c_double), ("prev_n", ctypes.c_int), ("alarm", ctypes.c_bool),
+                ("n_alarms", ctypes.c_uint32), ("last_alarm_t", ctypes.c_double), ("D", ctypes.c_double),
+                ("r_last", ctypes.c_double * 3), ("iso_t", ctypes.c_double * MAXT),
+                ("iso_onset", ctypes.c_double * MAXT), ("iso_margin", ctypes.c_double * MAXT),
+                ("n_iso", ctypes.c_int), ("held", ctypes.c_uint32)]
+
+
+@pytest.fixture(scope="module")
+def lib():
+    lib = ctypes.CDLL(str(LIB))
+    lib.vehicle_find.restype = ctypes.c_void_p
+    lib.vehicle_find.argtypes = [ctypes.c_char_p]
+    lib.fdi_sizeof.restype = ctypes.c_ulong
+    dp = ctypes.POINTER(ctypes.c_double)
+    lib.fdi_init.argtypes = [ctypes.POINTER(CFdi), ctypes.c_void_p]
+    lib.fdi_update.argtypes = [ctypes.POINTER(CFdi), ctypes.c_double, dp, ctypes.c_uint16, dp]
+    lib.fdi_update.restype = ctypes.c_int
+    assert lib.fdi_sizeof() == ctypes.sizeof(CFdi)
+    return lib
+
+
+def _record(**kw) -> tuple[list, dict]:
+    """Run the offline loop with a recording FDI; return its inputs and the summary."""
+    calls = []
+
+    class Recording(FDI):
+        def update(self, t, on_times, mask, omega):
+            calls.append((t, None if on_times is None else np.array(on_times, float), np.array(mask, bool),
+                          np.array(omega, float).ravel()))
+            super().update(t, on_times, mask, omega)
+
+    orig, sim.FDI = sim.FDI, Recording
+    try:
+        s = sim.run_sim(sim.SimOptions(noise=True, truth_errors=True, announce=False, **kw)).summary
+    finally:
+        sim.FDI = orig
+    return calls, s
+
+
+CASES = {
+    "6dof-off-9": dict(vehicle="6dof", controller="pd-mix", failed=(9,), failure_time_s=5.0, duration_s=40.0),
+    "6dof-on-3": dict(vehicle="6dof", controller="pd-mix", failed=(3,), failure_time_s=5.0,
+                      failure_mode="stuck-on", duration_s=20.0),
+    "3dof-off-5": dict(vehicle="3dof", controller="pd-mix", failed=(5,), failure_time_s=5.0, duration_s=40.0),
+    "3dof-on-2": dict(vehicle="3dof", controller="pd-mix", failed=(2,), failure_time_s=5.0,
+                      failure_mode="stuck-on", duration_s=20.0),
+    "6dof-nominal": dict(vehicle="6dof", controller="pd-mix", duration_s=120.0, seed=3),
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_c_fdi_replays_the_python_verdicts(lib, case):
+    kw = CASES[case]
+    calls, summary = _record(**kw)
+    v = load_vehicle(kw["vehicle"])
+    py = FDI(v)
+    c = CFdi()
+    lib.fdi_init(ctypes.byref(c), lib.vehicle_find(kw["vehicle"].encode()))
+    dp = ctypes.POINTER(ctypes.c_double)
+    for t, on, mask, w in calls:
+        py.update(t, on, mask, w)
+        bits = int(sum(1 << i for i in np.flatnonzero(mask)))
+        on_c = None if on is None else np.ascontiguousarray(on, float).ctypes.data_as(dp)
+        got = lib.fdi_update(ctypes.byref(c), t, on_c, bits, np.ascontiguousarray(w).ctypes.data_as(dp))
+        assert [HEALTH[h] for h in c.health[:v.n_thrusters]] == list(py.health), t
+        assert bool(c.alarm) == py.alarm and c.n_alarms == len(py.alarms) and c.held == py.held, t
+        assert (math.isnan(c.D) and math.isnan(py.D)) or c.D == pytest.approx(py.D, rel=1e-9, abs=1e-12), t
+        np.testing.assert_allclose(list(c.r_last)[:py.m], py.r_last, rtol=1e-9, atol=1e-15)
+        if got:
+            iso = py.isolations[-1]
+            assert got == iso.thruster and c.iso_t[got - 1] == iso.t and c.iso_onset[got - 1] == iso.onset_s
+            assert c.iso_margin[got - 1] == pytest.approx(iso.margin, rel=1e-9)
+    assert c.n_iso == len(py.isolations)
+    if kw.get("failed"):  # the isolation path was exercised: the injected thruster, in its mode
+        (ev,) = summary["fdi"]["events"]
+        assert ev["isolated_as"] == kw.get("failure_mode", "stuck-off")
+        assert any(i.thruster == kw["failed"][0] for i in py.isolations)
+    else:
+        assert py.isolations == [] and summary["fdi"]["false_alarms"] == 0
