@@ -19,10 +19,27 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sim_plant import _plantcore
 from sim_plant.dynamics import RigidBodyParams, f, normalize_attitude, rk4
 from sim_plant.sensors import Measurement, Sensors
 from sim_plant.thrusters import ThrusterBank, ThrusterFailure, _rotate
 from sim_plant.vehicle import Vehicle
+
+
+def _blas_fuses() -> int:
+    """How numpy's BLAS sums the plant's small products, for the compiled kernel to sum alike:
+    bit 0 the 3 x 3 matrix-vector product C(q)^T F, bit 1 the 4-vector dot product of the norm,
+    set when the multiply-adds are fused (one rounding each). Probe: the pair of products
+    1 * (-1) and (1 + 2^-27)(1 - 2^-27) = 1 - 2^-54 sums to -2^-54 fused, to 0 unfused."""
+    e = 2.0 ** -27
+    a, b = np.array([1.0, 1.0 + e, 0.0, 0.0]), np.array([-1.0, 1.0 - e, 0.0, 0.0])
+    C = np.zeros((3, 3))  # laid out as dcm(q): C-ordered, used transposed; column 0 = (1, 1 + e, 0)
+    C[:2, 0] = 1.0, 1.0 + e
+    mv = float((C.T @ b[:3])[0])
+    return int(mv != 0.0) | (int(float(a @ b) != 0.0) << 1)
+
+
+_FUSED = _blas_fuses()
 
 
 @dataclass(frozen=True)
@@ -87,6 +104,10 @@ class Plant:
         self.sensors = Sensors(v, noise_rng, enabled=c.noise)
         self.x = normalize_attitude(x0.copy())
         self.k = 0
+        # the compiled 6DOF integration (same bits as the numpy path, which 3DOF and tests use)
+        self.compiled = True
+        self._J, self._fext = (np.ascontiguousarray(a, float) for a in (self.params.inertia, self.params.f_ext))
+        self._D, self._L = (np.ascontiguousarray(a, float) for a in (self.params.D, self.params.L))
 
     @property
     def t(self) -> float:
@@ -98,6 +119,41 @@ class Plant:
 
     def measure(self) -> Measurement:
         return self.sensors.measure(self.t, self.x)
+
+    def _segments(self, edges, pieces, gyro_t):
+        """Integrate the period's segments (numpy: sim_plant.dynamics.f and rk4); returns the final
+        state and the gyro samples."""
+        x = self.x
+        gyro, j = [], 0
+        for a, b in zip(edges[:-1], edges[1:], strict=True):
+            act = [p for p in pieces if p.start < b - 1e-12 and p.end > a + 1e-12]
+            if act:
+                u = np.concatenate([sum(p.force for p in act), sum(p.torque for p in act)])
+            else:
+                u = np.zeros(self.params.D.shape[1])
+            n = max(1, int(np.ceil((b - a) / self.config.max_step_s - 1e-9)))
+            x = rk4(f, a, x, u, self.params, (b - a) / n, n)
+            while j < gyro_t.size and gyro_t[j] <= b + 1e-12:
+                gyro.append(self.sensors.gyro(x))
+                j += 1
+        return x, gyro
+
+    def _segments6(self, edges, pieces, gyro_t):
+        """The same integration in one call of the compiled kernel (sim_plant/_plantcore.c, the
+        numpy path's arithmetic to the last bit); the gyro samples are read from the segment ends."""
+        p, K = self.params, len(edges) - 1
+        x, X = self.x.copy(), np.empty((K, 13))
+        wrench = np.array([np.concatenate([pc.force, pc.torque]) for pc in pieces], float).reshape(-1, 6)
+        _plantcore.period6(x, np.array(edges, float), np.array([pc.start for pc in pieces], float),
+                           np.array([pc.end for pc in pieces], float), wrench, float(p.mass), self._J,
+                           self._fext, self._D, self._L, float(self.config.max_step_s), _FUSED, X)
+        gyro, j = [], 0
+        for k in range(K):
+            b = edges[k + 1]
+            while j < gyro_t.size and gyro_t[j] <= b + 1e-12:
+                gyro.append(self.sensors.gyro(X[k]))
+                j += 1
+        return x, gyro
 
     def step(self, on_times) -> StepResult:
         """Advance one control period with per-thruster on-times [s].
@@ -117,19 +173,10 @@ class Plant:
         gyro_t = self.sensors.gyro_times(t0)
         edges = sorted({t0, t0 + v.period} | {p.start for p in pieces} | {p.end for p in pieces}
                        | set(gyro_t.tolist()))
-        x = self.x
-        gyro, j = [], 0
-        for a, b in zip(edges[:-1], edges[1:], strict=True):
-            act = [p for p in pieces if p.start < b - 1e-12 and p.end > a + 1e-12]
-            if act:
-                u = np.concatenate([sum(p.force for p in act), sum(p.torque for p in act)])
-            else:
-                u = np.zeros(self.params.D.shape[1])
-            n = max(1, int(np.ceil((b - a) / self.config.max_step_s - 1e-9)))
-            x = rk4(f, a, x, u, self.params, (b - a) / n, n)
-            while j < gyro_t.size and gyro_t[j] <= b + 1e-12:
-                gyro.append(self.sensors.gyro(x))
-                j += 1
+        if v.dof == 6 and self.compiled:
+            x, gyro = self._segments6(edges, pieces, gyro_t)
+        else:
+            x, gyro = self._segments(edges, pieces, gyro_t)
         self.x = x
         self.k += 1
         meas = self.sensors.measure(self.t, x, np.array(gyro), gyro_t)
