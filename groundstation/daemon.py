@@ -27,12 +27,13 @@ Zenoh out: ``tfr/gs/state``, ``tfr/gs/plan``, ``tfr/gs/solver``, ``tfr/gs/link``
 ``tfr/gs/health``, ``tfr/gs/ack``, ``tfr/gs/command`` (TFR_COMMAND_ACK verdicts).
 Zenoh in: ``tfr/gs/cmd/target`` {"position",
 "attitude"} or {"x_ref"}, ``tfr/gs/cmd/failures`` {"failed": [ids]},
-``tfr/gs/cmd/controller`` {"controller": "mpc" | "pd-mix" | ... | "piecewise"} (an on-board
+``tfr/gs/cmd/controller`` {"controller": "mpc" | "pd-mix" | ... | "piecewise" | "safe"} (an on-board
 controller is commanded over MAVLink: mask, target, selection, groundstation/commander.py; the
-MPC then stops answering requests),
-``tfr/gs/cmd/mode`` {"mode": "mpc" | "pause"}, ``tfr/gs/cmd/safe`` {} (the ground goes silent: no
+MPC then stops answering requests; "safe" is TFR_CONTROLLER_SAFE alone: the satellite's commanded
+safe mode), ``tfr/gs/cmd/safe`` {} (the same as {"controller": "safe"}),
+``tfr/gs/cmd/mode`` {"mode": "mpc" | "pause" | "silent"} ("silent": the ground goes silent, no
 schedules, no heartbeats, so the satellite flies out its schedule and enters its safe mode when
-the link times out; {"mode": "mpc"} ends it), ``tfr/gs/cmd/params``
+the link times out, a link-loss drill; "mpc" ends it), ``tfr/gs/cmd/params``
 {"Q", "R", "horizon", "prediction", "compute_time_s", "margin_s"}. Each command is answered by
 ``tfr/gs/event`` {"type": "command", "what", "ok", "error", "id"} (``id`` echoed from the command).
 """
@@ -264,7 +265,7 @@ class DaemonProcess:
         gs.paused = self.want is not None
         self.state_file = state_file
         self.trigger = trigger
-        self.silent = False  # "safe" command: no schedules, no heartbeats (the satellite's failsafe takes over)
+        self.silent = False  # mode "silent": no schedules, no heartbeats (the satellite's failsafe takes over)
         self.T = period
         self.q: queue.Queue = queue.Queue()
         self.subs = []
@@ -312,12 +313,12 @@ class DaemonProcess:
             elif what == "failures":
                 gs.set_operator_failures([int(i) for i in d.get("failed", [])])
             elif what == "mode":
-                if d.get("mode") not in ("mpc", "pause"):
-                    raise ValueError(f"mode must be 'mpc' or 'pause', got {d.get('mode')!r}")
-                gs.paused = d["mode"] == "pause"
-                self.silent = False
+                if d.get("mode") not in ("mpc", "pause", "silent"):
+                    raise ValueError(f"mode must be 'mpc', 'pause' or 'silent', got {d.get('mode')!r}")
+                gs.paused = d["mode"] != "mpc"
+                self.silent = d["mode"] == "silent"
             elif what == "safe":
-                gs.paused = self.silent = True
+                self.want = controller_by_name("safe").name
             elif what == "params":
                 gs.set_params(d)
             elif what == "controller":
@@ -392,7 +393,7 @@ class DaemonProcess:
         if self.want is not None:
             name, self.want = self.want.lower().replace("_", "-"), None
             mask = int(sum(1 << int(i) for i in np.flatnonzero(gs.operator_mask)))
-            msgs = (self.cmd.select(name, gs.x_ref, self.x_start, mask, k, t) if name != "mpc"
+            msgs = (self.cmd.select(name, gs.x_ref, self.x_start, mask, k, t) if name not in ("mpc", "safe")
                     else [self.cmd.controller(name, k, t)])
             gs.paused = name != "mpc"
         for m in msgs + self.cmd.resend(k):

@@ -104,14 +104,14 @@ def _dialect_enum(cls_name: str, xml_name: str, prefix: str) -> type[enum.IntEnu
 CommandResult = _dialect_enum("CommandResult", "TFR_COMMAND_RESULT", "TFR_COMMAND_")
 """TFR_COMMAND_RESULT: ACCEPTED = 0, DUPLICATE, STALE, WRONG_VEHICLE, UNKNOWN_CONTROLLER, NO_TARGET, ..."""
 Controller = _dialect_enum("Controller", "TFR_CONTROLLER", "TFR_CONTROLLER_")
-"""TFR_CONTROLLER: MPC = 0, PD_MIX, PD_PINV, PD_ACTIVE_SET, PD_ACTIVE_SET_WEIGHTED, PIECEWISE."""
+"""TFR_CONTROLLER: MPC = 0, PD_MIX, PD_PINV, PD_ACTIVE_SET, PD_ACTIVE_SET_WEIGHTED, PIECEWISE, SAFE."""
 COMMAND_MSG_IDS = {n: getattr(dialect(), f"MAVLINK_MSG_ID_{n}")
                    for n in ("TFR_TARGET_STATE", "TFR_CONTROLLER_SELECT", "TFR_FAILURE_MASK")}
 """Ground-to-satellite commands (TFR_COMMAND_ACK.command names one of these ids)."""
 
 
 def controller_name(c: int) -> str:
-    """CLI name of a TFR_CONTROLLER value: "mpc", "pd-mix", ..., "piecewise"."""
+    """CLI name of a TFR_CONTROLLER value: "mpc", "pd-mix", ..., "piecewise", "safe"."""
     return Controller(c).name.lower().replace("_", "-")
 
 

@@ -87,8 +87,8 @@
       <entry value="0" name="TFR_SAT_MODE_BOOT"><description>Starting up, no thrusting.</description></entry>
       <entry value="1" name="TFR_SAT_MODE_IDLE"><description>Estimating, no thrusting.</description></entry>
       <entry value="2" name="TFR_SAT_MODE_MPC"><description>Executing ground schedules.</description></entry>
-      <entry value="3" name="TFR_SAT_MODE_SAFE_NULL"><description>Link lost and schedule run out: null thrust.</description></entry>
-      <entry value="4" name="TFR_SAT_MODE_SAFE_FALLBACK"><description>Link lost and schedule run out: on-board fallback controller.</description></entry>
+      <entry value="3" name="TFR_SAT_MODE_SAFE_NULL"><description>Safe mode, null thrust: link lost and schedule run out, or commanded (TFR_CONTROLLER_SAFE).</description></entry>
+      <entry value="4" name="TFR_SAT_MODE_SAFE_FALLBACK"><description>Safe mode, on-board fallback controller: link lost and schedule run out, or commanded (TFR_CONTROLLER_SAFE).</description></entry>
       <entry value="5" name="TFR_SAT_MODE_LOCAL"><description>On-board controller (PD, piecewise), no ground schedules.</description></entry>
     </enum>
     <enum name="TFR_CONTROLLER">
@@ -99,6 +99,7 @@
       <entry value="3" name="TFR_CONTROLLER_PD_ACTIVE_SET"><description>On-board PD + active-set allocation, W = I (thesis 4.2.2).</description></entry>
       <entry value="4" name="TFR_CONTROLLER_PD_ACTIVE_SET_WEIGHTED"><description>On-board PD + active-set allocation, 0.95 torque / 0.05 force weights (thesis 6.1.2).</description></entry>
       <entry value="5" name="TFR_CONTROLLER_PIECEWISE"><description>On-board piecewise trajectory planner (rotate, rotate, translate, rotate, rotate) + PD + active set (thesis 4.3.1).</description></entry>
+      <entry value="6" name="TFR_CONTROLLER_SAFE"><description>Commanded safe mode: no ground schedules; the satellite flies its configured safe-mode behaviour (null thrust, or PD + active set holding the pose at entry) until another controller is selected. Needs no target.</description></entry>
     </enum>
     <enum name="TFR_COMMAND_RESULT">
       <description>Command ack (0) or refusal reason. A refused command changes nothing.</description>

@@ -202,18 +202,19 @@ def test_live_actions_on_a_running_paced_loop(tmp_path):
             lat[name] = r["latency_ms"]
         _wait(lambda: [x for x in console.feed.records if x["key"] == "tfr/gs/state"][-1]["goal"]["pos"][2] == 0.25,
               10, "the new target in the ground's telemetry")
-        # safe mode: the ground goes silent, the satellite's failsafe flies its safe mode; "mpc" ends it
+        # safe mode: commanded (TFR_CONTROLLER_SAFE), acked by the satellite, which then flies its safe
+        # mode (the fallback: PD + active set on the pose at entry); "mpc" hands control back
         modes = {v: k for k, v in client.get("/api/meta").json()["sat_modes"].items()}
 
         def sat_mode():
             return [x for x in console.feed.records if x["key"] == "tfr/gs/state"][-1]["mode"]
 
         r = client.post("/api/action/safe", json={}, headers=ok).json()
-        assert r["status"] == "done", r
+        assert r["status"] == "done" and "satellite: ACCEPTED controller SAFE" in r["result"], r
         lat["safe"] = r["latency_ms"]
         _wait(lambda: sat_mode() == int(modes["SAFE_FALLBACK"]), 30, "the satellite in safe mode")
         r = client.post("/api/action/mpc", json={}, headers=ok).json()
-        assert r["status"] == "done", r
+        assert r["status"] == "done" and "satellite: ACCEPTED controller MPC" in r["result"], r
         _wait(lambda: sat_mode() == int(modes["MPC"]), 30, "the satellite back on ground schedules")
         # pause: the plant holds its clock (no period runs), resume: it goes on
         r = client.post("/api/action/pause", json={}, headers=ok).json()

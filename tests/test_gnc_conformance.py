@@ -28,7 +28,7 @@ pytestmark = pytest.mark.skipif(not os.access(LIB, os.R_OK), reason="libtfr_gnc.
 TOL_N = 1e-9
 
 MASKS = {"6dof": [(), (9,), (3,), (1, 7), (3, 9), (5, 11)], "3dof": [(), (5,), (1,), (2, 6)]}
-CONTROLLERS = [n for n in ONBOARD if n != "mpc"]
+CONTROLLERS = [n for n in ONBOARD if n not in ("mpc", "safe")]  # "safe": flown by the loop's safe mode
 
 
 class CGnc:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import os
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -59,3 +60,30 @@ def test_3dof_pd_mix_completes_without_failure_and_not_with_thruster_5(tmp_path)
     # the mixing matrix is failure-unaware: its raw output does ask for thruster 5; the wire never carries it
     assert bad["failed_thruster_commands"]["controller_raw_periods"] > 0
     assert bad["failed_thruster_commands"]["wire_on_time_s"] == 0.0
+
+
+def _acks(out_dir) -> list[dict]:
+    return [r for r in map(json.loads, (out_dir / "timeline.jsonl").read_text().splitlines())
+            if r.get("key") == "tfr/gs/command"]
+
+
+@pytest.mark.parametrize("satellite", ["firmware", "emulated"])
+def test_commanded_safe_mode_holds_the_pose_and_hands_back_to_the_mpc(tmp_path, satellite):
+    """scenarios/commanded_safe.toml: safe mode commanded at 20 s (TFR_CONTROLLER_SAFE), the MPC at
+    40 s. The satellite acks both, flies its fallback safe mode in between (no ground schedule executed:
+    every period between the two acks is a safe period) and holds its pose: at the hand-back it is
+    inside the SPEC 5 band's position (0.05 m) and speed (0.005 m/s) tolerances of the pose at entry.
+    The MPC then completes the maneuver."""
+    sc = scn.ideal(scn.load(Path(__file__).parents[1] / "scenarios" / "commanded_safe.toml"))
+    sc = replace(sc, satellite=replace(sc.satellite, kind=satellite))
+    res = run_hil(sc, tmp_path)
+    acks = _acks(tmp_path)
+    assert [(a["controller"], a["result"]) for a in acks] == [("SAFE", "ACCEPTED"), ("MPC", "ACCEPTED")]
+    k_safe, k_mpc = acks[0]["k_apply"], acks[1]["k_apply"]
+    assert 20 <= k_safe < 25 and 40 <= k_mpc < 45  # the next boundaries the link can reach
+    sat = json.loads((tmp_path / "satellite.json").read_text())["stats"]
+    assert sat["safe_entries"] == 1 and sat["safe_periods"] == k_mpc - k_safe and sat["commands_refused"] == 0
+    X = np.load(tmp_path / "truth.npz")["X"]
+    assert np.linalg.norm(X[k_mpc, 0:3] - X[k_safe, 0:3]) <= 0.05
+    assert np.linalg.norm(X[k_mpc, 3:6]) <= 0.005
+    assert res["completed"], res

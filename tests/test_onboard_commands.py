@@ -74,8 +74,8 @@ BAD = [
     ("goal attitude differs (piecewise)", lambda: _target(_with(_with(XG, 6, math.sqrt(0.5)), 9, math.sqrt(0.5))),
      CommandResult.NOT_PLANNABLE, 0),
     ("wrong vehicle", lambda: _target(XG, vehicle=2), CommandResult.WRONG_VEHICLE, 0),
-    ("controller 6", lambda: dialect().MAVLink_tfr_controller_select_message(0, 1000, 6, 1),
-     CommandResult.UNKNOWN_CONTROLLER, 6),
+    (f"controller {len(Controller)}", lambda: dialect().MAVLink_tfr_controller_select_message(
+        0, 1000, len(Controller), 1), CommandResult.UNKNOWN_CONTROLLER, len(Controller)),
     ("controller 255", lambda: dialect().MAVLink_tfr_controller_select_message(0, 1000, 255, 1),
      CommandResult.UNKNOWN_CONTROLLER, 255),
     ("mask bit 13", lambda: dialect().MAVLink_tfr_failure_mask_message(0, 1000, 1 << 12, 1), CommandResult.BAD_MASK,
@@ -121,6 +121,26 @@ def test_commands_apply_at_the_boundary_and_switch_back_to_mpc_requests_at_once(
     assert _acks(out) == [(CommandResult.ACCEPTED, 0)]
     req = [m for m in out.messages if m.get_type() == "TFR_SCHEDULE_REQUEST"]
     assert len(req) == 1 and req[0].k == 2 and out.mode != SatMode.LOCAL
+
+
+def test_commanded_safe_mode_needs_no_target_and_stops_requests():
+    """TFR_CONTROLLER_SAFE (protocol/tfr.xml): accepted without a target, the satellite flies its safe
+    mode (fallback by default) and requests no schedule; the MPC's selection requests at once. From an
+    on-board controller too. The C loop: satellite_fw/tests/test_commands.c."""
+    loop, snd = SatelliteLoop(V6, SatelliteConfig(update_factor=4)), CommandSender(1)
+    out = _step(loop, 0, [snd.controller("safe", 0, 0.0)])
+    assert _acks(out) == [(CommandResult.ACCEPTED, 0)] and out.mode == SatMode.SAFE_FALLBACK
+    for k in range(1, 9):
+        out = _step(loop, k)
+        assert out.mode == SatMode.SAFE_FALLBACK
+        assert not [m for m in out.messages if m.get_type() == "TFR_SCHEDULE_REQUEST"]
+    assert loop.stats["safe_entries"] == 1
+    out = _step(loop, 9, [snd.controller("mpc", 9, 9.0)])
+    assert _acks(out) == [(CommandResult.ACCEPTED, 0)] and out.mode != SatMode.SAFE_FALLBACK
+    assert [m.k for m in out.messages if m.get_type() == "TFR_SCHEDULE_REQUEST"] == [9]
+    loop, snd = _flying()
+    out = _step(loop, 1, [dialect().MAVLink_tfr_controller_select_message(0, 1000, int(Controller.SAFE), 1)])
+    assert _acks(out) == [(CommandResult.ACCEPTED, 0)] and out.mode == SatMode.SAFE_FALLBACK
 
 
 def test_detected_failure_joins_the_operator_mask_and_the_controller_never_commands_it():

@@ -6,9 +6,10 @@ vehicle (WRONG_VEHICLE); command id against the last applied one (DUPLICATE if e
 then the content: target entries finite (NAN), inside the workspace (OUT_OF_RANGE: |r| <= 10 m,
 |v| <= 1 m/s, |w| <= 1 rad/s, 3DOF |theta| <= pi), 6DOF quaternions of unit norm within 1e-6
 (BAD_QUATERNION); controller a TFR_CONTROLLER value (UNKNOWN_CONTROLLER), on-board ones only after a
-target (NO_TARGET); mask bits below n_thrusters (BAD_MASK); and the controller must build for the
-resulting controller / mask / target (piecewise: NOT_PLANNABLE). A refused command changes nothing;
-an accepted one rebuilds the on-board controller from scratch (fresh PD loops, a new plan).
+target (NO_TARGET; TFR_CONTROLLER_SAFE needs none); mask bits below n_thrusters (BAD_MASK); and
+the controller must build for the resulting controller / mask / target (piecewise: NOT_PLANNABLE).
+A refused command changes nothing; an accepted one rebuilds the on-board controller from scratch
+(fresh PD loops, a new plan).
 
 The known failure mask is the operator's mask (the last accepted TFR_FAILURE_MASK) OR the failures
 the satellite detected itself.
@@ -57,14 +58,25 @@ class Commands:
 
     @property
     def onboard(self) -> bool:
-        return self.controller != Controller.MPC
+        """An on-board flight controller (PD or piecewise) flies."""
+        return self.controller not in (Controller.MPC, Controller.SAFE)
+
+    @property
+    def mpc(self) -> bool:
+        """The ground MPC flies: schedules are committed and requested."""
+        return self.controller == Controller.MPC
+
+    @property
+    def safe(self) -> bool:
+        """Commanded safe mode (TFR_CONTROLLER_SAFE)."""
+        return self.controller == Controller.SAFE
 
     def known(self, detected: np.ndarray) -> np.ndarray:
         return detected | self.op_mask
 
     def _build(self, controller, mask, x_start, x_goal):
         """The controller instance, or raise ValueError (the planner cannot plan)."""
-        if controller == Controller.MPC:
+        if controller in (Controller.MPC, Controller.SAFE):
             return None
         return onboard(controller_name(controller), self.v, mask, x_start, x_goal)
 
@@ -100,7 +112,7 @@ class Commands:
             if msg.controller not in {int(c) for c in Controller}:
                 return CommandResult.UNKNOWN_CONTROLLER, int(msg.controller)
             ctrl = Controller(msg.controller)
-            if ctrl != Controller.MPC and x_goal is None:
+            if ctrl not in (Controller.MPC, Controller.SAFE) and x_goal is None:
                 return CommandResult.NO_TARGET, 0
         else:  # TFR_FAILURE_MASK
             high = int(msg.failure_mask) >> self.v.n_thrusters

@@ -13,12 +13,13 @@ One call per control period k, after the plant's sensor sample of k arrived::
    ground commands (target, controller, failure mask) are judged and applied
    here, at the period boundary, in arrival order (commands.py; TFR_COMMAND_ACK);
 3. estimation (Kalman filter, estimator.py);
-4. at a request period (k == commit_end), unless an on-board controller flies:
+4. at a request period (k == commit_end), when the ground MPC flies:
    commit the on-times of k..k+c-1 from the buffer (null thrust where none is
    scheduled while the link is up, the safe mode while it is down), send
    TFR_SCHEDULE_REQUEST with them;
 5. the on-times of period k: the on-board controller's (mode LOCAL; it needs
-   no link), the committed ones, or the safe mode's.
+   no link), the committed ones, or the safe mode's (also when commanded:
+   TFR_CONTROLLER_SAFE).
 
 Outbound MAVLink messages are returned, never sent from here (the process
 module owns sockets), so the C firmware can mirror this file function by function.
@@ -150,7 +151,7 @@ class SatelliteLoop:
 
     def _controller_changed(self, k: int, events: list) -> None:
         events.append({"type": "controller", "controller": controller_name(self.cmds.controller)})
-        if not self.cmds.onboard:
+        if self.cmds.mpc:
             self.commit_end = k  # back to the ground: commit and request at once
 
     def _set_failed(self, failed: np.ndarray) -> None:
@@ -237,7 +238,7 @@ class SatelliteLoop:
             self.stats["local_periods"] += 1
             return self._onboard_on_times(k, t, x), SatMode.LOCAL
         on = self.committed.get(k)
-        if on is None:
+        if self.cmds.safe or on is None:
             if not self.safe.active:
                 self.safe.enter(x, self.failed)
                 self.stats["safe_entries"] += 1
@@ -267,7 +268,7 @@ class SatelliteLoop:
         elif link and not self._link_ok and self.last_heard_t is not None and k > 0:
             events.append({"type": "link-up"})
         self._link_ok = link
-        if not self.cmds.onboard and k >= self.commit_end:
+        if self.cmds.mpc and k >= self.commit_end:
             self._commit(k, t, x, link, msgs)
         on, mode = self._this_period(k, t, x, events)
         on = np.where(self.failed, 0.0, on)

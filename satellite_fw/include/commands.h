@@ -43,7 +43,12 @@ struct cmd_state {
 };
 
 void cmd_init(struct cmd_state *c, const struct tfr_vehicle *v);
-static inline bool cmd_onboard(const struct cmd_state *c) { return c->controller != TFR_CONTROLLER_MPC; }
+/** An on-board flight controller (PD or piecewise) flies. */
+static inline bool cmd_onboard(const struct cmd_state *c) { return onboard_kind_flies(c->controller); }
+/** The ground MPC flies: the satellite commits schedules and requests new ones. */
+static inline bool cmd_mpc(const struct cmd_state *c) { return c->controller == TFR_CONTROLLER_MPC; }
+/** Commanded safe mode (TFR_CONTROLLER_SAFE). */
+static inline bool cmd_safe(const struct cmd_state *c) { return c->controller == TFR_CONTROLLER_SAFE; }
 static inline uint16_t cmd_known(const struct cmd_state *c, uint16_t detected) { return detected | c->op_mask; }
 /** Command id of a decoded command. */
 uint32_t cmd_id(const struct loop_cmd *m);

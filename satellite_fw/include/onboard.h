@@ -25,7 +25,8 @@ enum onboard_kind {
     ONBOARD_PD_ACTIVE_SET = 3,
     ONBOARD_PD_ACTIVE_SET_WEIGHTED = 4,
     ONBOARD_PIECEWISE = 5,
-    ONBOARD_N_KINDS = 6
+    ONBOARD_SAFE = 6, /**< commanded safe mode: flown by the loop's safe mode, not built here */
+    ONBOARD_N_KINDS = 7
 };
 
 struct onboard {
@@ -37,7 +38,9 @@ struct onboard {
     struct piecewise pw;
 };
 
-/** CLI name ("pd-mix", ..., "piecewise", "mpc"); "?" if out of range. */
+/** Kind is an on-board flight controller built by onboard_init (PD laws or piecewise). */
+static inline bool onboard_kind_flies(int kind) { return kind > ONBOARD_MPC && kind < ONBOARD_SAFE; }
+/** CLI name ("mpc", "pd-mix", ..., "piecewise", "safe"); "?" if out of range. */
 const char *onboard_name(int kind);
 /**
  * Build controller kind (1..5) for mask, start x0 and goal x_goal [state_len]. -TFR_EINVAL for kind 0 or

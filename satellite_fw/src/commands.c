@@ -9,7 +9,8 @@ _Static_assert(SAME(ONBOARD_MPC, TFR_CONTROLLER_MPC) && SAME(ONBOARD_PD_MIX, TFR
                    SAME(ONBOARD_PD_PINV, TFR_CONTROLLER_PD_PINV) &&
                    SAME(ONBOARD_PD_ACTIVE_SET, TFR_CONTROLLER_PD_ACTIVE_SET) &&
                    SAME(ONBOARD_PD_ACTIVE_SET_WEIGHTED, TFR_CONTROLLER_PD_ACTIVE_SET_WEIGHTED) &&
-                   SAME(ONBOARD_PIECEWISE, TFR_CONTROLLER_PIECEWISE) && SAME(ONBOARD_N_KINDS, TFR_CONTROLLER_ENUM_END),
+                   SAME(ONBOARD_PIECEWISE, TFR_CONTROLLER_PIECEWISE) && SAME(ONBOARD_SAFE, TFR_CONTROLLER_SAFE) &&
+                   SAME(ONBOARD_N_KINDS, TFR_CONTROLLER_ENUM_END),
                "onboard.h numbering must equal TFR_CONTROLLER (protocol/tfr.xml)");
 
 #define LIMIT_POS_M 10.0
@@ -106,7 +107,7 @@ static int check_target(const struct tfr_vehicle *v, const mavlink_tfr_target_st
 static bool build(const struct cmd_state *c, int controller, uint16_t mask, const double *x_start,
                   const double *x_goal, struct onboard *ob)
 {
-    if (controller == TFR_CONTROLLER_MPC) return true;
+    if (controller == TFR_CONTROLLER_MPC || controller == TFR_CONTROLLER_SAFE) return true;
     return onboard_init(ob, c->v, controller, mask, x_start, x_goal) == 0;
 }
 
@@ -141,7 +142,7 @@ int cmd_handle(struct cmd_state *c, const struct loop_cmd *m, uint16_t detected,
             *detail = controller;
             return TFR_COMMAND_UNKNOWN_CONTROLLER;
         }
-        if (controller != TFR_CONTROLLER_MPC && !have_target) return TFR_COMMAND_NO_TARGET;
+        if (onboard_kind_flies(controller) && !have_target) return TFR_COMMAND_NO_TARGET;
     } else {
         uint32_t high = (uint32_t)m->u.mask.failure_mask >> v->n_thrusters;
         if (high) {
@@ -161,7 +162,7 @@ int cmd_handle(struct cmd_state *c, const struct loop_cmd *m, uint16_t detected,
     c->have_target = have_target;
     c->controller = controller;
     c->op_mask = mask;
-    if (controller != TFR_CONTROLLER_MPC) c->ob = cand;
+    if (onboard_kind_flies(controller)) c->ob = cand;
     c->last_id = id;
     return TFR_COMMAND_ACCEPTED;
 }

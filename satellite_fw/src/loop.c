@@ -108,7 +108,7 @@ static void set_failed(struct loop *l, uint16_t failed)
 static void controller_changed(struct loop *l, const struct loop_in *in, struct loop_out *out)
 {
     event_add(out, LOOP_EV_CONTROLLER, (uint32_t)l->cmd.controller, 0, 0, 0, 0);
-    if (!cmd_onboard(&l->cmd)) l->commit_end = in->k; /* back to the ground: commit and request at once */
+    if (cmd_mpc(&l->cmd)) l->commit_end = in->k; /* back to the ground: commit and request at once */
 }
 
 /* 1. health: the plant's fault bits join the detected mask; the on-board controller is rebuilt for it. */
@@ -250,7 +250,7 @@ static uint8_t step_this_period(struct loop *l, const struct loop_in *in, struct
         return SAT_LOCAL;
     }
     int64_t slot = k - (l->commit_end - l->c);
-    if (slot < 0 || slot >= l->c || l->committed_safe[slot]) {
+    if (cmd_safe(&l->cmd) || slot < 0 || slot >= l->c || l->committed_safe[slot]) {
         if (!l->safe.active) {
             safe_mode_enter(&l->safe, x, l->failed);
             l->stats.safe_entries++;
@@ -312,7 +312,7 @@ int loop_step(struct loop *l, const struct loop_in *in, struct loop_out *out)
     step_inbound(l, in, out);
     double x[TFR_STATE_MAX];
     bool link = step_estimate(l, in, out, x);
-    if (!cmd_onboard(&l->cmd) && in->k >= l->commit_end) step_commit(l, in, out, x, link);
+    if (cmd_mpc(&l->cmd) && in->k >= l->commit_end) step_commit(l, in, out, x, link);
     uint8_t mode = step_this_period(l, in, out, x);
     step_telemetry(l, in, out, x, mode);
     return 0;

@@ -7,7 +7,7 @@
 #include "tfr_err.h"
 
 static const char *const names[] = {"mpc", "pd-mix", "pd-pinv", "pd-active-set", "pd-active-set-weighted",
-                                    "piecewise"};
+                                    "piecewise", "safe"};
 
 const char *onboard_name(int kind) { return kind >= 0 && kind < ONBOARD_N_KINDS ? names[kind] : "?"; }
 
@@ -23,7 +23,7 @@ int onboard_leg(const struct onboard *o) { return o->kind == ONBOARD_PIECEWISE ?
 int onboard_init(struct onboard *o, const struct tfr_vehicle *v, int kind, uint16_t mask, const double *x0,
                  const double *x_goal)
 {
-    if (kind <= ONBOARD_MPC || kind >= ONBOARD_N_KINDS) return -TFR_EINVAL;
+    if (kind <= ONBOARD_MPC || kind >= ONBOARD_SAFE) return -TFR_EINVAL;
     for (int i = 0; i < v->state_len; i++)
         if (!isfinite(x_goal[i]) || !isfinite(x0[i])) return -TFR_ERANGE;
     memset(o, 0, sizeof *o);

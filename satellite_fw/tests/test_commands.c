@@ -133,7 +133,7 @@ static void test_bad_targets(void **state)
 static void test_bad_selection_and_mask(void **state)
 {
     (void)state;
-    expect_refused(sel(1000, 6), TFR_COMMAND_UNKNOWN_CONTROLLER, 6);
+    expect_refused(sel(1000, TFR_CONTROLLER_ENUM_END), TFR_COMMAND_UNKNOWN_CONTROLLER, TFR_CONTROLLER_ENUM_END);
     expect_refused(sel(1000, 255), TFR_COMMAND_UNKNOWN_CONTROLLER, 255);
     expect_refused(mask(1000, 1u << 12), TFR_COMMAND_BAD_MASK, 13);
     expect_refused(mask(1000, 0x5), TFR_COMMAND_NOT_PLANNABLE, 0); /* thrusters 1, 3: one torque axis left */
@@ -161,12 +161,57 @@ static void test_selection_needs_a_target_and_mpc_requests_at_once(void **state)
     assert_true(req);
 }
 
+static bool requested(const struct loop_out *o)
+{
+    for (int m = 0; m < o->n_msgs; m++)
+        if (o->msgs[m].kind == LOOP_MSG_REQUEST) return true;
+    return false;
+}
+
+/*
+ * Commanded safe mode (TFR_CONTROLLER_SAFE) needs no target: from the MPC at boot it is accepted and
+ * the satellite flies its safe mode (here the fallback: PD + active set holding the pose at entry)
+ * without requesting schedules; its on-times are those of a loop that lost the link at the same pose.
+ * Selecting the MPC again requests a schedule in the same period.
+ */
+static void test_commanded_safe_mode(void **state)
+{
+    (void)state;
+    struct loop_cfg cfg = {.update_factor = 4, .link_timeout_s = 3.0, .safe = SAFE_FALLBACK};
+    assert_int_equal(loop_init(&L, V6, &cfg), 0);
+    struct loop_cmd c = sel(5, TFR_CONTROLLER_SAFE);
+    step(&L, &O, 0, &c, 1);
+    int d;
+    assert_int_equal(ack(&O, 0, &d), TFR_COMMAND_ACCEPTED);
+    assert_int_equal(O.mode, SAT_SAFE_FALLBACK);
+    assert_false(requested(&O));
+    for (int64_t k = 1; k < 9; k++) {
+        step(&L, &O, k, NULL, 0);
+        assert_int_equal(O.mode, SAT_SAFE_FALLBACK);
+        assert_false(requested(&O));
+    }
+    assert_int_equal(L.stats.safe_entries, 1);
+    c = sel(6, TFR_CONTROLLER_MPC);
+    step(&L, &O, 9, &c, 1);
+    assert_int_equal(ack(&O, 0, &d), TFR_COMMAND_ACCEPTED);
+    assert_true(requested(&O));
+    assert_int_not_equal(O.mode, SAT_SAFE_FALLBACK);
+    /* from an on-board controller too: piecewise -> safe, the valves follow the safe mode's law */
+    flying(&L, &O);
+    c = sel(19, TFR_CONTROLLER_SAFE);
+    step(&L, &O, 1, &c, 1);
+    assert_int_equal(ack(&O, 0, &d), TFR_COMMAND_ACCEPTED);
+    assert_int_equal(O.mode, SAT_SAFE_FALLBACK);
+    assert_false(requested(&O));
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_bad_targets),
         cmocka_unit_test(test_bad_selection_and_mask),
         cmocka_unit_test(test_selection_needs_a_target_and_mpc_requests_at_once),
+        cmocka_unit_test(test_commanded_safe_mode),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

@@ -11,16 +11,17 @@ target         tfr/gs/cmd/target {"position"}               tfr/gs/event command
 inject         tfr/plant/inject {"thruster", "mode"}        tfr/plant/event inject | inject-rejected
 failures       tfr/gs/cmd/failures {"failed": [ids]}        tfr/gs/event command "failures"
 controller     tfr/gs/cmd/controller {"controller"}         tfr/gs/event command "controller"
-safe           tfr/gs/cmd/safe {}                           tfr/gs/event command "safe"
-mpc            tfr/gs/cmd/mode {"mode": "mpc"}              tfr/gs/event command "mode"
+safe           tfr/gs/cmd/controller {"controller": "safe"}  tfr/gs/event command "controller",
+                                                           then the satellite's TFR_COMMAND_ACK
+mpc            tfr/gs/cmd/controller {"controller": "mpc"}   the same, naming the MPC
 pause, resume  tfr/plant/control {"action"}                 tfr/plant/event paused | resumed
 =============  ==========================================  =====================================
 
 A ground station that does not know a command answers "unknown command"; the
 console reports that as *unsupported* ("not supported by this run"), never as done.
-"safe" makes the ground station go silent (no schedules, no heartbeats): the satellite
-flies out its schedule and enters its own safe mode when the link times out (its
-failsafe, SPEC sect. 2); "mpc" ends that (the MPC answers requests again).
+"safe" commands the satellite's safe mode (TFR_CONTROLLER_SELECT with TFR_CONTROLLER_SAFE,
+protocol/tfr.xml): it stops executing ground schedules and flies its configured safe-mode
+behaviour at once, confirmed by its ack; "mpc" hands control back to the ground MPC.
 """
 
 from __future__ import annotations
@@ -69,6 +70,15 @@ def _plant(payload: dict, types: tuple[str, ...], aid: str, key: str) -> Outgoin
                     lambda r: r["key"] == "tfr/plant/event" and r.get("type") in types and r.get("id") == aid)
 
 
+def _select(controller: str, aid: str) -> Outgoing:
+    """The ground station commands the satellite (TFR_CONTROLLER_SELECT); its TFR_COMMAND_ACK comes
+    back on tfr/gs/command naming the controller it now flies."""
+    wire = controller.upper().replace("-", "_")
+    out = _gs("controller", {"controller": controller}, aid)
+    return Outgoing(out.key, out.payload, out.confirms,
+                    lambda r: r["key"] == "tfr/gs/command" and r.get("controller") == wire)
+
+
 def build(action: str, params: dict, aid: str) -> Outgoing:
     """The bus message of ``action`` with ``params`` (ValueError if either is not allowed)."""
     if not isinstance(params, dict):
@@ -93,16 +103,9 @@ def build(action: str, params: dict, aid: str) -> Outgoing:
         c = params.get("controller")
         if c not in CONTROLLERS:
             raise ValueError(f"controller must be one of {list(CONTROLLERS)}, got {c!r}")
-        # the ground station then commands the satellite (TFR_CONTROLLER_SELECT); its TFR_COMMAND_ACK
-        # comes back on tfr/gs/command naming the controller it now flies
-        wire = c.upper().replace("-", "_")
-        out = _gs("controller", {"controller": c}, aid)
-        return Outgoing(out.key, out.payload, out.confirms,
-                        lambda r: r["key"] == "tfr/gs/command" and r.get("controller") == wire)
-    if action == "safe":
-        return _gs("safe", {}, aid)
-    if action == "mpc":
-        return _gs("mode", {"mode": "mpc"}, aid)
+        return _select(c, aid)
+    if action in ("safe", "mpc"):
+        return _select(action, aid)
     if action in ("pause", "resume"):
         return _plant({"action": action}, ("paused", "resumed", "control-rejected"), aid, KEY_CONTROL)
     raise ValueError(f"unknown action {action!r}: one of {list(ACTIONS)}")

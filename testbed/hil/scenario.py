@@ -81,6 +81,9 @@ RADIO_TRANSPORTS = ("udp", "serial")
 """sim_plant.thrusters.FailureMode values (the plant's failure models)."""
 CONTROLLERS = ("mpc", "pd-mix", "pd-pinv", "pd-active-set", "pd-active-set-weighted", "piecewise")
 """HIL controllers: the ground MPC and the on-board ones (TFR_CONTROLLER, protocol/tfr.xml)."""
+EVENT_CONTROLLERS = (*CONTROLLERS, "safe")
+"""What a "controller" event may select: a HIL controller, or "safe" (TFR_CONTROLLER_SAFE, the
+satellite's commanded safe mode)."""
 
 
 # ---------------------------------------------------------------- value rules
@@ -299,7 +302,7 @@ class RadioSpec:
 class EventSpec:
     """type : "kill-ground" | "inject" | "forge-schedule" | "controller"; at_s : sim time [s].
     restart : restart the killed ground station, ``down_s`` [s sim] later (0: at once).
-    thruster / mode : for "inject". controller : for "controller" (a CONTROLLERS name)."""
+    thruster / mode : for "inject". controller : for "controller" (an EVENT_CONTROLLERS name)."""
 
     type: str
     at_s: float
@@ -313,7 +316,7 @@ class EventSpec:
         _checked(self, {"type": _one_of(*EVENT_TYPES), "at_s": _number(0.0, unit="s"), "restart": _bool,
                         "down_s": _number(0.0, unit="s"), "thruster": _integer(0 if self.type != "inject" else 1),
                         "mode": _one_of(*FAILURE_MODES),
-                        "controller": _one_of(*CONTROLLERS) if self.type == "controller" else _one_of("")})
+                        "controller": _one_of(*EVENT_CONTROLLERS) if self.type == "controller" else _one_of("")})
 
 
 @dataclass(frozen=True)
