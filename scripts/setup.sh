@@ -11,7 +11,8 @@ command -v gcc  >/dev/null 2>&1 || need_apt+=(build-essential)
 command -v make >/dev/null 2>&1 || need_apt+=(make)
 python3 -c 'import ensurepip, venv' >/dev/null 2>&1 || need_apt+=(python3-venv)
 [ -f /usr/include/cmocka.h ] || need_apt+=(libcmocka-dev)   # C firmware unit tests (make -C satellite_fw test)
-# Python.h for the compiled kernels (groundstation/mpc/*.c, sim_plant/*.c, built by pip install -e)
+# Python.h for the compiled kernels (groundstation/mpc/*.c, sim_plant/*.c, satellite_fw/gnc/*.c,
+# built by pip install -e)
 python3 -c 'import os, sysconfig; assert os.path.exists(os.path.join(sysconfig.get_paths()["include"], "Python.h"))' \
   >/dev/null 2>&1 || need_apt+=(python3-dev)
 # libFuzzer targets and the ASan/UBSan firmware (make -C satellite_fw fuzz / asan)
@@ -29,9 +30,9 @@ fi
 [ -x .venv/bin/python ] || { echo "setup: creating .venv" >&2; python3 -m venv .venv; }
 stamp=.setup-stamp
 # the editable install also compiles the C extension in place: redo it when its source changes
-want=$(cat pyproject.toml setup.py groundstation/mpc/*.c sim_plant/*.c | sha256sum | cut -d' ' -f1)
+want=$(cat pyproject.toml setup.py groundstation/mpc/*.c sim_plant/*.c satellite_fw/gnc/*.c | sha256sum | cut -d' ' -f1)
 built=1
-for c in groundstation/mpc/*.c sim_plant/*.c; do compgen -G "${c%.c}*.so" >/dev/null || built=0; done
+for c in groundstation/mpc/*.c sim_plant/*.c satellite_fw/gnc/*.c; do compgen -G "${c%.c}*.so" >/dev/null || built=0; done
 if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ] || [ $built -eq 0 ]; then
   echo "setup: installing Python packages (pip install -e .[test,bench])" >&2
   .venv/bin/python -m pip install -q --upgrade pip >&2

@@ -55,6 +55,30 @@ def params_from_vehicle(vehicle, per_thruster: bool = False) -> RigidBodyParams:
                            np.zeros(3 if vehicle.dof == 6 else 2))
 
 
+def blas_fused() -> int:
+    """How numpy's BLAS sums small products, for compiled kernels that reproduce numpy's rounding
+    (sim_plant/_plantcore.c, satellite_fw/gnc/_filtercore.c): bit 0 a transposed 3 x 3 matrix times
+    a vector (dcm(q).T @ F), bit 1 a dot product of 3 or 4 values, bit 2 a 6 x 6 matrix product,
+    bit 3 a 6 x 6 times a transposed 6 x 6; a bit is set when that product fuses its multiply-adds
+    (acc = fma(a_k, b_k, acc) in k order, one rounding each; unset: acc + a_k b_k, two).
+    Probe: 1 (-1) + (1 + 2^-27)(1 - 2^-27) = -2^-54 exactly; fused it comes out so, unfused 0."""
+    e = 2.0 ** -27
+    a, b = np.array([1.0, 1.0 + e, 0.0, 0.0]), np.array([-1.0, 1.0 - e, 0.0, 0.0])
+    C = np.zeros((3, 3))  # laid out as dcm(q): C-ordered, used transposed; column 0 = (1, 1 + e, 0)
+    C[:2, 0] = 1.0, 1.0 + e
+    A, B = np.zeros((6, 6)), np.zeros((6, 6))
+    A[0, :2] = 1.0, 1.0 + e
+    B[:2, 0] = -1.0, 1.0 - e
+    Bt = np.ascontiguousarray(B.T)
+    probes = ((C.T @ b[:3])[0], a[:3] @ b[:3], (A @ B)[0, 0], (A @ Bt.T)[0, 0])
+    bits = [float(v) != 0.0 for v in probes]
+    bits[1] = bits[1] and float(a @ b) != 0.0
+    return sum(int(v) << i for i, v in enumerate(bits))
+
+
+BLAS_FUSED = blas_fused()
+
+
 # ----------------------------------------------------------- attitude algebra
 def skew(a) -> np.ndarray:
     """[a x] with [a x] b = a x b."""

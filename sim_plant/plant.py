@@ -20,26 +20,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sim_plant import _plantcore
-from sim_plant.dynamics import RigidBodyParams, f, normalize_attitude, rk4
+from sim_plant.dynamics import BLAS_FUSED, RigidBodyParams, f, normalize_attitude, rk4
 from sim_plant.sensors import Measurement, Sensors
 from sim_plant.thrusters import ThrusterBank, ThrusterFailure, _rotate
 from sim_plant.vehicle import Vehicle
 
-
-def _blas_fuses() -> int:
-    """How numpy's BLAS sums the plant's small products, for the compiled kernel to sum alike:
-    bit 0 the 3 x 3 matrix-vector product C(q)^T F, bit 1 the 4-vector dot product of the norm,
-    set when the multiply-adds are fused (one rounding each). Probe: the pair of products
-    1 * (-1) and (1 + 2^-27)(1 - 2^-27) = 1 - 2^-54 sums to -2^-54 fused, to 0 unfused."""
-    e = 2.0 ** -27
-    a, b = np.array([1.0, 1.0 + e, 0.0, 0.0]), np.array([-1.0, 1.0 - e, 0.0, 0.0])
-    C = np.zeros((3, 3))  # laid out as dcm(q): C-ordered, used transposed; column 0 = (1, 1 + e, 0)
-    C[:2, 0] = 1.0, 1.0 + e
-    mv = float((C.T @ b[:3])[0])
-    return int(mv != 0.0) | (int(float(a @ b) != 0.0) << 1)
-
-
-_FUSED = _blas_fuses()
+_FUSED = BLAS_FUSED  # how numpy sums: the compiled kernel sums alike
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim_plant.dynamics import dcm, qconj, qmul
+from satellite_fw.gnc import _filtercore
+from sim_plant.dynamics import BLAS_FUSED, dcm, qconj, qmul
 
 
 def rotvec_quat(phi: np.ndarray) -> np.ndarray:
@@ -65,6 +66,16 @@ class MEKF:
         Qd = np.diag([(self.s_w * dt) ** 2] * 3 + [self.s_u ** 2 * dt] * 3)
         self.P = Phi @ self.P @ Phi.T + Qd
         self.w_prev = np.asarray(w_m, float).copy()
+
+    def propagate_all(self, W: np.ndarray, dt: float) -> None:
+        """``propagate`` through the samples W (N, 3) [rad/s] in turn, in one call of the compiled
+        kernel (satellite_fw/gnc/_filtercore.c: the same arithmetic, the same bits)."""
+        q, P = self.q.copy(), np.array(self.P, float)
+        w_prev = np.array(self.w_prev, float)
+        Qd = np.diag([(self.s_w * dt) ** 2] * 3 + [self.s_u ** 2 * dt] * 3)
+        _filtercore.mekf_propagate(q, P, w_prev, np.ascontiguousarray(W, float), np.ascontiguousarray(self.b, float),
+                                   float(dt), Qd, BLAS_FUSED)
+        self.q, self.P, self.w_prev = q, P, w_prev
 
     def update(self, q_m: np.ndarray) -> None:
         qe = qmul(q_m / np.linalg.norm(q_m), qconj(self.q))

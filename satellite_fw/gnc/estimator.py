@@ -132,6 +132,7 @@ class Estimator:
         self.att_kf = cls(c.sigma_gyro, c.bias_walk, c.sigma_att, c.bias0_sigma)
         self.rate = np.zeros(3 if vehicle.dof == 6 else 1)
         self.samples = 0
+        self.compiled = True  # the MEKF's compiled propagation (False: the numpy steps; same bits)
 
     @property
     def valid(self) -> bool:
@@ -163,8 +164,11 @@ class Estimator:
             if on_times_prev is not None:
                 self.kf.predict(on_times_prev, self.att if six else self.att[0], failed)
             dt = v.period / g.shape[0]
-            for w in g:
-                a.propagate(w if six else w[0], dt)
+            if six and self.compiled:
+                a.propagate_all(g, dt)
+            else:
+                for w in g:
+                    a.propagate(w if six else w[0], dt)
             if fix:
                 self.kf.update(pos)
                 a.update(q_m if six else q_m[0])
