@@ -137,13 +137,14 @@ _HOOKS: list = []
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    from testbed.hil.cli import PASSTHROUGH
+    if argv[:1] != ["sim"]:  # sim is this module's own command: no need to load the HIL one's table
+        from testbed.hil.cli import PASSTHROUGH
 
-    for name, module, _ in PASSTHROUGH:
-        if argv[:1] == [name]:
-            import importlib
+        for name, module, _ in PASSTHROUGH:
+            if argv[:1] == [name]:
+                import importlib
 
-            return importlib.import_module(module).main(argv[1:])
+                return importlib.import_module(module).main(argv[1:])
     _HOOKS[:] = _subcommand_hooks(argv)
     a = build_parser().parse_args(argv)
     try:

@@ -202,12 +202,28 @@ class MPCController:
         st: dict[str, int] = {}
         for r in self.records:
             st[r.result.status.value] = st.get(r.result.status.value, 0) + 1
-        return {"solves": len(solved), "median_ms": round(float(np.median(ms)), 3),
-                "p95_ms": round(float(np.percentile(ms, 95)), 3),
+        return {"solves": len(solved), "median_ms": round(_median(ms), 3),
+                "p95_ms": round(_percentile(ms, 95), 3),
                 "deadline_misses": st.get("deadline", 0), "statuses": st,
                 "infeasible_solves": sum(r.result.violation > self.problem.feas_tol for r in solved),
-                "iterations_median": float(np.median([r.result.iterations for r in solved]))
+                "iterations_median": _median([r.result.iterations for r in solved])
                 if solved else 0.0}
+
+
+def _median(values) -> float:
+    """np.median's value ((a + b) / 2 of the middle pair when even) without its numpy.ma import
+    (50 ms of a run's start-up; np.percentile imports it too)."""
+    s = sorted(float(v) for v in values)
+    h = len(s) // 2
+    return s[h] if len(s) % 2 else (s[h - 1] + s[h]) / 2
+
+
+def _percentile(values, q: float) -> float:
+    """np.percentile's default (linear) estimate: sorted s, x = (n - 1) q / 100, s_i + (x - i)(s_i+1 - s_i)."""
+    s = sorted(float(v) for v in values)
+    x = (len(s) - 1) * q / 100.0
+    i = min(int(x), len(s) - 1)
+    return s[i] if i + 1 >= len(s) else s[i] + (x - i) * (s[i + 1] - s[i])
 
 
 # SPEC sect. 5 completion band [m, deg, m/s, deg/s], from the one definition in metrics.
