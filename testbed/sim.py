@@ -156,6 +156,10 @@ def run_sim(opts: SimOptions, progress: Callable[[int, int], None] | None = None
             mask = fdi.stuck_off.copy()  # the FDI's isolation reaches the controller
             ctrl = CONTROLLERS[opts.controller](v, mask, x_ref, opts)
         Xe.append(np.asarray(x_est, float).copy())
+        if hasattr(ctrl, "set_disturbance"):
+            # offset-free MPC: the on-board filter's disturbance estimate (the table slope), sent
+            # with the state (with the truth estimator too: the satellite's filter always runs)
+            ctrl.set_disturbance(fdi_kf.disturbance, fdi_kf.disturbance_sigma)
         raw = np.asarray(ctrl.step(k, plant.t, x_est), float)
         # the one safety mask (a valve driver's): a thruster the controller knows failed is never
         # opened; counted when it has to act, so tests can assert on the controller's raw output

@@ -42,13 +42,14 @@ def _fly(vehicle: str, seed: int, periods: int, failed=(), no_fix_every: int = 0
     ctrl = pd_active_set(v, mask, x_ref, None)
     est = Estimator(v)
     m = plant.measure()
-    rows, xs, X, NEES = [], [], [], []
+    rows, xs, X, NEES, D = [], [], [], [], []
     on_prev = None
     for k in range(periods + 1):
         fix = m.fix and not (no_fix_every and k % no_fix_every == no_fix_every - 1)
         rows.append((on_prev, mask.copy(), m, fix))
         x = est.step(on_prev, mask, m.position, m.attitude, m.rate, m.gyro, fix)
         xs.append(x.copy())
+        D.append(est.disturbance)
         X.append(plant.x.copy())
         NEES.append(_attitude_nees(v, est, plant.x))
         if k == periods:
@@ -56,7 +57,7 @@ def _fly(vehicle: str, seed: int, periods: int, failed=(), no_fix_every: int = 0
         on = v.on_times(np.where(mask, 0.0, np.asarray(ctrl.step(k, plant.t, x), float)))
         res = plant.step(on)
         on_prev, m = res.on_times, res.measurement
-    return v, rows, np.array(xs), np.array(X), np.array(NEES)
+    return v, rows, np.array(xs), np.array(X), np.array(NEES), np.array(D)
 
 
 def _attitude_nees(v, est, x_true) -> float:
@@ -96,12 +97,13 @@ def replay_bin() -> Path:
 
 @pytest.mark.parametrize("vehicle,failed", [("6dof", (9,)), ("3dof", (5,))])
 def test_c_port_agrees_with_python_reference(replay_bin, vehicle, failed):
-    v, rows, xs, _, _ = _fly(vehicle, seed=3, periods=120, failed=failed, no_fix_every=7)
+    v, rows, xs, _, _, ds = _fly(vehicle, seed=3, periods=120, failed=failed, no_fix_every=7)
     out = subprocess.run([str(replay_bin)], input=_replay_input(v, rows), capture_output=True, text=True,
                          check=True).stdout
     xc = np.array([[float(s) for s in line.split()] for line in out.splitlines()])
-    assert xc.shape == xs.shape
-    assert np.max(np.abs(xc - xs)) <= 1e-9, np.max(np.abs(xc - xs), axis=0)
+    ref = np.hstack([xs, ds])  # the state, then the disturbance estimate (est_replay's columns)
+    assert xc.shape == ref.shape
+    assert np.max(np.abs(xc - ref)) <= 1e-9, np.max(np.abs(xc - ref), axis=0)
     # the inputs were not trivial: the estimate moved and some periods had no fix
     assert np.ptp(xs[:, 0]) > 0.01 and sum(not r[3] for r in rows) >= 10
 
@@ -114,7 +116,7 @@ def test_c_replay_refuses_unknown_vehicle(replay_bin):
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_hold_accuracy_meets_issue_13(seed):
     """6DOF hold at the goal, TOML noise and truth errors: RMS over the last 30 s of 150 s."""
-    v, _, xs, X, _ = _fly("6dof", seed=seed, periods=150, hold=True)
+    v, _, xs, X, _, _ = _fly("6dof", seed=seed, periods=150, hold=True)
     t = np.arange(len(X)) * v.period
     rms = estimate_rms(6, t, X, xs)
     assert rms["attitude_deg"] <= 0.5 and rms["rate_deg_s"] <= 0.05 and rms["position_m"] <= 3e-3, rms

@@ -35,12 +35,19 @@ class MPCControllerOptions:
     deadline (offline runs stay deterministic; the SQP's iteration caps bound
     the work). The daemon sets it to what the link delay affords.
     near_goal_band : errors [m, deg, m/s, deg/s] inside which the solve uses the
-    velocity-only terminal constraint (TerminalKind.VELOCITY)."""
+    velocity-only terminal constraint (TerminalKind.VELOCITY).
+    disturbance : offset-free MPC: the constant inertial disturbance acceleration
+    given by ``set_disturbance`` [m/s^2] (the on-board filter's estimate, e.g. of the
+    3DOF table slope) enters the delay predictor and the prediction model as the
+    known force f_ext = m a_d (RigidBodyParams.f_ext). False: the model has f_ext = 0
+    whatever is given (the thesis's controller)."""
 
     delay_periods: int = 0
     prediction: bool = True
     deadline_s: float | None = None
     near_goal_band: tuple[float, float, float, float] | None = None
+    disturbance: bool = False
+    near_goal_terminal: str = "velocity"
 
 
 @dataclass
@@ -73,7 +80,45 @@ class MPCController:
         self.records: list[SolveRecord] = []
         self.variant: str | None = None          # set by make_mpc / the daemon (run summaries)
         self._h = problem.period
+        self._dist = np.zeros(problem.params.f_ext.shape)   # a_d [m/s^2] in the model (options.disturbance)
+        self._dist_problems: tuple | None = None            # (a_d bytes, problem, near problem)
+        self._dist_on = False                                # the disturbance has been significant
         single_thread_blas()
+
+    def set_disturbance(self, accel, sigma: float) -> None:
+        """The estimate of a constant inertial disturbance acceleration a_d [m/s^2] (2 or 3 values)
+        and its 1-sigma per axis [m/s^2] (the on-board filter's sqrt P_dd). Used by the next solves
+        (``options.disturbance``) once it has been significant: a_d^T a_d / sigma^2 above the
+        chi-square threshold DIST_CHI2 (from then on; a latch, so the model does not switch back and
+        forth). Before that, and for NaN, sigma <= 0 or a wrong shape, the model keeps f_ext = 0, so
+        a run without a disturbance flies the thesis problem's arithmetic exactly."""
+        a = np.asarray(accel, float).reshape(-1)
+        if not (self.options.disturbance and a.shape == self._dist.shape and np.all(np.isfinite(a))
+                and np.isfinite(sigma) and sigma > 0):
+            return
+        if not self._dist_on and float(a @ a) / sigma ** 2 > DIST_CHI2:
+            self._dist_on = True
+        if self._dist_on:
+            self._dist = a.copy()
+
+    @property
+    def disturbance(self) -> np.ndarray:
+        """a_d [m/s^2] the model uses now (zeros unless ``options.disturbance``)."""
+        return self._dist.copy()
+
+    def _problems(self) -> tuple[MPCProblem, MPCProblem | None]:
+        """(problem, near-goal problem) with f_ext = m a_d; the originals while a_d = 0 (so that
+        without a disturbance the arithmetic is the thesis problem's exactly)."""
+        if not np.any(self._dist):
+            return self.problem, None
+        key = self._dist.tobytes()
+        if self._dist_problems is None or self._dist_problems[0] != key:
+            import dataclasses
+
+            p = self.problem.params
+            pr = dataclasses.replace(self.problem, params=dataclasses.replace(p, f_ext=p.mass * self._dist))
+            self._dist_problems = (key, pr, None)
+        return self._dist_problems[1], self._dist_problems[2]
 
     def _predict(self, k: int, x: np.ndarray, n: int) -> np.ndarray:
         """State n periods ahead with the scheduled pair controls (nominal model,
@@ -84,7 +129,7 @@ class MPCController:
         (``flown``: the on-time quantum of the vehicle), so the predicted state is
         the one the satellite will reach, offline as in the HIL loop (where the
         satellite reports its committed on-times)."""
-        pr = self.problem
+        pr = self._problems()[0]
         p, sched = pr.params, pr.period_schedule
         for i in range(n):
             u = self.flown(self._schedule.get(k + i, np.zeros(pr.n_controls)))
@@ -139,7 +184,8 @@ class MPCController:
         return np.vstack([self._prev[shift:], np.zeros((min(shift, pr.horizon), pr.n_controls))])
 
     def solve_at(self, k: int, x: np.ndarray) -> SolveRecord:
-        pr, o = self.problem, self.options
+        o = self.options
+        pr = self._problems()[0]
         N = o.delay_periods
         x = np.asarray(x, float)
         x0 = self._predict(k, x, N) if (o.prediction and N > 0) else x
@@ -162,12 +208,18 @@ class MPCController:
         """Inside ``near_goal_band`` (errors [m, deg, m/s, deg/s]): the same problem with
         the terminal equality on velocities and rates only (position and attitude
         are pulled by Q alone, no forced rotation to null mm errors)."""
+        import dataclasses
+
+        from groundstation.mpc.problem import TerminalKind
+
+        pr, near = self._problems()
+        if pr is not self.problem:
+            if near is None:
+                near = dataclasses.replace(pr, terminal=TerminalKind(self.options.near_goal_terminal))
+                self._dist_problems = (*self._dist_problems[:2], near)
+            return near
         if getattr(self, "_near", None) is None:
-            import dataclasses
-
-            from groundstation.mpc.problem import TerminalKind
-
-            self._near = dataclasses.replace(self.problem, terminal=TerminalKind.VELOCITY)
+            self._near = dataclasses.replace(self.problem, terminal=TerminalKind(self.options.near_goal_terminal))
         return self._near
 
     def _inside(self, x: np.ndarray, band) -> bool:
@@ -226,6 +278,13 @@ def _percentile(values, q: float) -> float:
     return s[i] if i + 1 >= len(s) else s[i] + (x - i) * (s[i + 1] - s[i])
 
 
+# Significance of a disturbance estimate before the MPC models it: chi-square with 2 degrees of
+# freedom (the plane's two axes) at p = 1e-6, isf = -2 ln p = 27.6 (|a_d| > 5.3 sigma). The table
+# slope of the 3DOF truth class (1.96e-4 m/s^2) passes it within ~10 s of coasting (the filter's
+# sigma falls below 3e-5 m/s^2); noise-free runs without truth errors (|a_d| < 1 sigma, thrust-window
+# model mismatch) never do.
+DIST_CHI2 = -2.0 * np.log(1e-6)
+
 # SPEC sect. 5 completion band [m, deg, m/s, deg/s], from the one definition in metrics.
 COMPLETION_TOL = astuple(Tolerances())[:4]
 MPC_VARIANTS = ("tuned", "thesis")
@@ -247,6 +306,8 @@ def variant_settings(vehicle, variant: str = "tuned") -> tuple[dict, dict]:
     through the failed axis and kicked the rate past 0.5 deg/s (6DOF thr 9
     delay 4: 105 s -> 34 s in 150 s runs). 6DOF weights: ``TUNED_WEIGHTS_6DOF``
     (3DOF keeps Table 6.5). The same weights for every failure case.
+    Offset-free: the on-board filter's disturbance estimate (3DOF table slope) enters the model
+    as a known force once significant (``disturbance``, MPCController.set_disturbance).
     """
     if variant not in MPC_VARIANTS:
         raise ValueError(f"mpc_variant must be one of {MPC_VARIANTS}, got {variant!r}")
@@ -255,7 +316,7 @@ def variant_settings(vehicle, variant: str = "tuned") -> tuple[dict, dict]:
     pov = {"actuation": Actuation.WINDOWED, "feas_tol": TUNED_FEAS_TOL}
     if vehicle.dof == 6:
         pov.update(Q=TUNED_WEIGHTS_6DOF["Q"].copy(), R=TUNED_WEIGHTS_6DOF["R"].copy())
-    return pov, {"near_goal_band": COMPLETION_TOL}
+    return pov, {"near_goal_band": COMPLETION_TOL, "disturbance": True}
 
 
 # Terminal residual [units of e: m, m/s, quaternion vector, rad/s] below which the tuned

@@ -11,6 +11,8 @@
  *     Qt = s_t^2 sum_i [[h_i^2, h_i g_i], [h_i g_i, g_i^2]],  g_i = F_peak / m tau_i,  h_i = g_i (T - tau_i/2)
  *   update with y = r_meas (periods with a fix): K = P[:,0] / (P00 + sigma_r^2), z += K (y - r), P = (I - K H) P.
  *   First sample: z = [y, 0], P = diag(sigma_r^2, v0_sigma^2).
+ *   With a disturbance state (est_dist0_sigma_m_s2 > 0, the 3DOF table slope): z = [r, v, d],
+ *   F = [[1, T, T^2/2], [0, 1, T], [0, 0, 1]], Q_dd = s_d^2 T, first P_dd = d0^2, H = [1, 0, 0].
  * Rotation, 6DOF: multiplicative EKF, q^ and gyro bias b^, error state [dtheta (body), db], P 6x6:
  *   per gyro interval dt = T / N (trapezoid of consecutive samples): w^ = (w_a + w_b)/2 - b^,
  *   q^ <- e(w^ dt) (x) q^, Phi = [[C(e(w^ dt)), -dt I], [0, I]], P <- Phi P Phi^T + diag(s_w^2 dt^2, s_u^2 dt);
@@ -47,9 +49,10 @@ struct est_sample {
 struct estimator {
     const struct tfr_vehicle *v;
     bool init;
-    double z[3][2];      /**< per axis [r, v] */
-    double P[2][2];
-    double Q[2][2];
+    bool dist;           /**< disturbance state on (est_dist0_sigma_m_s2 > 0) */
+    double z[3][3];      /**< per axis [r, v] or [r, v, d] */
+    double P[3][3];      /**< shared by the axes; the top-left 2x2 without the disturbance state */
+    double Q[3][3];
     double R;
     double q[4];         /**< attitude estimate (3DOF: q[0] = theta) */
     double b[3];         /**< gyro bias estimate [rad/s] (3DOF: b[0]) */
@@ -70,6 +73,9 @@ void estimator_init(struct estimator *e, const struct tfr_vehicle *v);
  */
 int estimator_step(struct estimator *e, const double *on_prev, uint16_t failed_bits,
                    const struct est_sample *s, double *x);
+
+/** Constant inertial disturbance acceleration estimate d[n_axes] [m/s^2] (0 without the state). */
+void estimator_disturbance(const struct estimator *e, double *d);
 
 /** Current state x[state_len] (valid after the first step). */
 void estimator_state(const struct estimator *e, double *x);

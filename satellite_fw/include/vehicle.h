@@ -61,6 +61,8 @@ struct tfr_vehicle {
     double est_bias0_sigma_rad_s;/**< initial gyro bias 1-sigma [rad/s] */
     int n_gyro;                  /**< gyro samples (SENS_RATE frames) per period */
     struct tfr_fdi_consts fdi;
+    double est_dist0_sigma_m_s2; /**< disturbance acceleration prior 1-sigma [m/s^2] (0: no such state) */
+    double est_dist_walk;        /**< its random walk [m/s^2/sqrt(s)] */
 };
 
 extern const struct tfr_vehicle tfr_vehicles[];

@@ -14,6 +14,8 @@ void estimator_init(struct estimator *e, const struct tfr_vehicle *v)
     e->Q[0][0] = s * (T * T * T / 3.0);
     e->Q[0][1] = e->Q[1][0] = s * (T * T / 2.0);
     e->Q[1][1] = s * T;
+    e->dist = v->est_dist0_sigma_m_s2 > 0.0;
+    e->Q[2][2] = e->dist ? v->est_dist_walk * v->est_dist_walk * T : 0.0;
     e->R = v->est_sigma_r_m * v->est_sigma_r_m;
     e->q[3] = v->dof == 6 ? 1.0 : 0.0;
 }
@@ -230,11 +232,31 @@ static void predict(struct estimator *e, const double *on, uint16_t failed)
             dr += a * (tau * (T - tau / 2.0));
         }
         double r = e->z[ax][0], vel = e->z[ax][1];
-        e->z[ax][0] = r + T * vel + dr;
-        e->z[ax][1] = vel + dv;
+        if (e->dist) {
+            double d = e->z[ax][2]; /* r+ = r + T v + T^2/2 d + dr, v+ = v + T d + dv, d+ = d */
+            e->z[ax][0] = r + T * vel + (T * T / 2.0) * d + dr;
+            e->z[ax][1] = vel + T * d + dv;
+        } else {
+            e->z[ax][0] = r + T * vel + dr;
+            e->z[ax][1] = vel + dv;
+        }
+    }
+    double st2 = v->est_thrust_sigma * v->est_thrust_sigma;
+    if (e->dist) {
+        /* P = F P F^T + Q, F = [[1, T, T^2/2], [0, 1, T], [0, 0, 1]]; then Qt on the (r, v) block */
+        double F[3][3] = {{1.0, T, T * T / 2.0}, {0.0, 1.0, T}, {0.0, 0.0, 1.0}}, FP[3][3], P[3][3];
+        for (int i = 0; i < 3; i++)
+            for (int j = 0; j < 3; j++) FP[i][j] = F[i][0] * e->P[0][j] + F[i][1] * e->P[1][j] + F[i][2] * e->P[2][j];
+        for (int i = 0; i < 3; i++)
+            for (int j = 0; j < 3; j++) P[i][j] = FP[i][0] * F[j][0] + FP[i][1] * F[j][1] + FP[i][2] * F[j][2] + e->Q[i][j];
+        P[0][0] += st2 * hh;
+        P[0][1] += st2 * hg;
+        P[1][0] += st2 * hg;
+        P[1][1] += st2 * gg;
+        memcpy(e->P, P, sizeof P);
+        return;
     }
     /* P = F P F^T + Q + Qt, F = [[1, T], [0, 1]] */
-    double st2 = v->est_thrust_sigma * v->est_thrust_sigma;
     double p00 = e->P[0][0], p01 = e->P[0][1], p10 = e->P[1][0], p11 = e->P[1][1];
     double a00 = p00 + T * p10, a01 = p01 + T * p11; /* F P */
     e->P[0][0] = a00 + a01 * T + e->Q[0][0] + st2 * hh;
@@ -250,22 +272,32 @@ static void update(struct estimator *e, const double *r_meas)
         for (int ax = 0; ax < v->n_axes; ax++) {
             e->z[ax][0] = r_meas[ax];
             e->z[ax][1] = 0.0;
+            e->z[ax][2] = 0.0;
         }
         memset(e->P, 0, sizeof e->P);
         e->P[0][0] = e->R;
         e->P[1][1] = v->est_v0_sigma_m_s * v->est_v0_sigma_m_s;
+        if (e->dist) e->P[2][2] = v->est_dist0_sigma_m_s2 * v->est_dist0_sigma_m_s2;
         e->init = true;
         return;
     }
     double S = e->P[0][0] + e->R;
-    double K0 = e->P[0][0] / S, K1 = e->P[1][0] / S;
+    double K0 = e->P[0][0] / S, K1 = e->P[1][0] / S, K2 = e->P[2][0] / S;
     for (int ax = 0; ax < v->n_axes; ax++) {
         double inn = r_meas[ax] - e->z[ax][0];
         e->pos_inn[ax] = inn;
         e->z[ax][0] += inn * K0;
         e->z[ax][1] += inn * K1;
+        if (e->dist) e->z[ax][2] += inn * K2;
     }
     e->pos_S = S;
+    if (e->dist) {
+        /* P = (I - K H) P, H = [1, 0, 0]: row i -= K_i P[0][.] */
+        double K[3] = {K0, K1, K2}, P0[3] = {e->P[0][0], e->P[0][1], e->P[0][2]};
+        for (int i = 0; i < 3; i++)
+            for (int j = 0; j < 3; j++) e->P[i][j] = (i == 0 ? 1.0 - K0 : 1.0) * e->P[i][j] - (i == 0 ? 0.0 : K[i] * P0[j]);
+        return;
+    }
     /* P = (I - K H) P, H = [1, 0] */
     double p00 = e->P[0][0], p01 = e->P[0][1], p10 = e->P[1][0], p11 = e->P[1][1];
     e->P[0][0] = (1.0 - K0) * p00;
@@ -320,6 +352,11 @@ int estimator_step(struct estimator *e, const double *on_prev, uint16_t failed_b
     e->samples++;
     estimator_state(e, x);
     return 0;
+}
+
+void estimator_disturbance(const struct estimator *e, double *d)
+{
+    for (int ax = 0; ax < e->v->n_axes; ax++) d[ax] = e->dist ? e->z[ax][2] : 0.0;
 }
 
 void estimator_state(const struct estimator *e, double *x)

@@ -23,12 +23,17 @@ static void test_first_sample_then_one_hand_computed_step(void **state)
     double on[6] = {0.1, 0, 0, 0, 0, 0};
     double a = 0.1 / 12.4, c = cos(0.3), sn = sin(0.3);
     double dv = a * 0.1, dr = a * 0.1 * 0.95;
-    /* P- = F P F^T + Q + Qt, Q = s_a [[1/3, 1/2], [1/2, 1]], Qt = s_t^2 [[h^2, h g], [h g, g^2]],
-     * g = F / m tau, h = g (T - tau / 2) */
+    /* 3DOF has the disturbance state (table slope): z = [r, v, d], P0 = diag(sigma_r^2, v0^2, d0^2),
+     * F = [[1, 1, 1/2], [0, 1, 1], [0, 0, 1]] (T = 1 s).
+     * P- = F P F^T + Q + Qt, Q = s_a [[1/3, 1/2], [1/2, 1]] (+ s_d^2 on d), Qt = s_t^2 [[h^2, h g], [h g, g^2]],
+     * g = F / m tau, h = g (T - tau / 2):  P00 = sr^2 + v0^2 + d0^2/4 + ..,  P10 = v0^2 + d0^2/2 + ..,
+     * P20 = d0^2/2 */
+    assert_true(e.dist);
     double st2 = v->est_thrust_sigma * v->est_thrust_sigma, g1 = a * 0.1, h1 = g1 * 0.95;
-    double sa = v->est_accel_psd;
-    double P00 = 4e-6 + 1e-4 + sa / 3 + st2 * h1 * h1, P10 = 1e-4 + sa / 2 + st2 * h1 * g1;
-    double K0 = P00 / (P00 + 4e-6), K1 = P10 / (P00 + 4e-6);
+    double sa = v->est_accel_psd, d2 = v->est_dist0_sigma_m_s2 * v->est_dist0_sigma_m_s2;
+    assert_float_equal(e.P[2][2], d2, 1e-24);
+    double P00 = 4e-6 + 1e-4 + d2 / 4 + sa / 3 + st2 * h1 * h1, P10 = 1e-4 + d2 / 2 + sa / 2 + st2 * h1 * g1;
+    double K0 = P00 / (P00 + 4e-6), K1 = P10 / (P00 + 4e-6), K2 = d2 / 2 / (P00 + 4e-6);
     struct est_sample s2 = fake_sample_3dof(0.101, 0.2005, 0.31);
     estimator_step(&e, on, 0, &s2, x);
     double rx = 0.1 + dr * c, ry = 0.2 + dr * sn;
@@ -36,6 +41,10 @@ static void test_first_sample_then_one_hand_computed_step(void **state)
     assert_float_equal(x[1], ry + K0 * (0.2005 - ry), 1e-12);
     assert_float_equal(x[2], dv * c + K1 * (0.101 - rx), 1e-12);
     assert_float_equal(x[3], dv * sn + K1 * (0.2005 - ry), 1e-12);
+    double d[3];
+    estimator_disturbance(&e, d);
+    assert_float_equal(d[0], K2 * (0.101 - rx), 1e-15);
+    assert_float_equal(d[1], K2 * (0.2005 - ry), 1e-15);
     /* planar attitude filter: one gyro sample 0 over dt = T = 1 s, then the fix 0.31:
      * Pa00- = s_att^2 + dt^2 s_b0^2 + (s_w dt)^2, K = Pa00- / (Pa00- + s_att^2), theta = 0.3 + K 0.01 */
     double ra = v->est_sigma_att_rad * v->est_sigma_att_rad, pa = ra + v->est_bias0_sigma_rad_s *

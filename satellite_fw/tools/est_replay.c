@@ -2,7 +2,7 @@
  *
  * stdin: first line the vehicle name ("6dof" | "3dof"); then one line per period:
  *   has_on on[n_thrusters] failed_bits n_gyro gyro[n_gyro*3] no_fix pos[3] att[4] rate[3]
- * stdout: per period the state x[state_len], %.17g. Used by tests/test_estimator_filters.py to hold
+ * stdout: per period the state x[state_len], then the disturbance estimate d[n_axes], %.17g. Used by tests/test_estimator_filters.py to hold
  * the C port to the Python reference (satellite_fw/gnc/estimator.py). Exit 2 on bad input. */
 #include <stdio.h>
 #include <string.h>
@@ -43,7 +43,10 @@ int main(void)
         for (int i = 0; i < 3; i++)
             if (!rd(&s.rate[i])) return 2;
         estimator_step(&e, has_on != 0.0 ? on : NULL, (uint16_t)failed, &s, x);
-        for (int i = 0; i < v->state_len; i++) printf("%.17g%c", x[i], i + 1 < v->state_len ? ' ' : '\n');
+        double d[3];
+        estimator_disturbance(&e, d);
+        for (int i = 0; i < v->state_len; i++) printf("%.17g ", x[i]);
+        for (int i = 0; i < v->n_axes; i++) printf("%.17g%c", d[i], i + 1 < v->n_axes ? ' ' : '\n');
     }
     return 0;
 }

@@ -79,6 +79,7 @@ def vehicle_c(name: str) -> str:
         .fdi = {{.sigma_gyro = {_f(fc.sigma_gyro)}, .n_gyro = {fc.n_gyro}, .impulse_sigma = {_f(fc.impulse_sigma)},
                 .W = {fc.W}, .W_iso = {fc.W_iso}, .threshold = {_f(fdi.threshold)}, .llr = {_f(fc.llr)},
                 .llr_quiet = {_f(fc.llr_quiet)}, .rate_limit = {_f(fc.rate_limit)}}},
+        .est_dist0_sigma_m_s2 = {_f(est.dist0_sigma)}, .est_dist_walk = {_f(est.dist_walk)},
         .mix = {{
         {mix_rows}}},
         .tuned_weights = {_row(tuned_weights(v), 6)},
