@@ -93,8 +93,9 @@ def test_ctrl_c_stops_cleanly_and_keeps_what_is_done(tmp_path):
 
 def test_tiny_real_campaign_through_the_cli(tmp_path, capsys):
     out = tmp_path / "pw"
+    # the oracle (--announce-failures): the thesis's planner knows the failure (Table 6.3)
     argv = ["campaign", "--controller", "piecewise", "--sizes", "1", "--classes", "--duration", "110",
-            "--jobs", "1", "--out", str(out), "--json"]
+            "--announce-failures", "--jobs", "1", "--out", str(out), "--json"]
     assert main(argv) == 0
     s = json.loads(capsys.readouterr().out)
     assert (s["method"], s["runs"]["ran"], s["interrupted"]) == ("classes", 2, False)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from testbed.campaign.report import SIZE_NAMES, THESIS
+from testbed.campaign.report import SIZE_NAMES, THESIS, base_name
 from testbed.campaign.store import latest
 from testbed.campaign.summary import BOTH
 
@@ -34,9 +34,10 @@ def plot_coverage(cov: dict, path: Path) -> Path:
                           hatch=["//" if r.get("extrapolated") else "" for r in rr])
             for b, v, (_, hi) in zip(bars, vals, ci, strict=True):
                 ax.text(b.get_x() + b.get_width() / 2, max(v, hi) + 1, f"{v:.0f}", ha="center", fontsize=8)
-            if c in THESIS:
-                ax.scatter(x + (i - (len(cov) - 1) / 2) * w, [THESIS[c][s] for s in sizes], marker="_", s=400,
-                           color="k", zorder=3, label=f"thesis {c}" if ax is axes[0] else None)
+            th = THESIS.get(base_name(c))
+            if th:
+                ax.scatter(x + (i - (len(cov) - 1) / 2) * w, [th[s] for s in sizes], marker="_", s=400,
+                           color="k", zorder=3, label=f"thesis {base_name(c)}" if ax is axes[0] else None)
         ax.set_xticks(x, [SIZE_NAMES.get(s, s) for s in sizes])
         ax.set_title(f"failure cases handled, over {kind} (95 % Wilson; hatched: extrapolated)", fontsize=9)
         ax.set_ylim(0, 110)

@@ -42,6 +42,9 @@ def add_parser(sub) -> None:
                    help="thrust/direction/inertia errors and table slope (default: on with --seeds, else off)")
     p.add_argument("--estimator", choices=["truth", "kf"], default="truth",
                    help="controller input: truth (measured with --noise) or the satellite's Kalman filter")
+    p.add_argument("--announce-failures", action="store_true",
+                   help="tell the controller the failed set at the failure time (oracle); default: only what "
+                        "the on-board FDI isolates (SPEC 6b)")
     p.add_argument("--failure-times", default="0", metavar="LIST",
                    help="failure injection times [s], e.g. 0,10,30 (default 0: failed from the start)")
     p.add_argument("--delay-periods", type=int, default=0, help="MPC processing delay [control periods]")
@@ -106,7 +109,8 @@ def cmd_campaign(a) -> int:
     seeds, noise, truth = _dispersions(a)
     settings = CampaignSettings(controller=a.controller, vehicle=a.vehicle, duration_s=a.duration, seed=a.seed,
                                 delay_periods=a.delay_periods, prediction=not a.no_prediction,
-                                mpc_variant=a.mpc_variant, noise=noise, truth_errors=truth, estimator=a.estimator)
+                                mpc_variant=a.mpc_variant, noise=noise, truth_errors=truth, estimator=a.estimator,
+                                announce=a.announce_failures)
     sizes, mans = parse_sizes(a.sizes), parse_maneuvers(a.maneuvers)
     times = parse_failure_times(a.failure_times, settings.duration_s)
     if a.jobs < 1:

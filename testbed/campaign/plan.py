@@ -31,7 +31,11 @@ class CampaignSettings:
     prediction : MPC delay compensation. mpc_variant : None (the controller's default) or an
     ``opts.extra["mpc_variant"]`` value. noise / truth_errors : the plant's sensor noise and
     truth errors (thrust, direction, inertia, table slope), drawn per seed. estimator : what the
-    controller sees ("truth" | "kf", ``testbed.sim.SimOptions``).
+    controller sees ("truth" | "kf", ``testbed.sim.SimOptions``). announce : the controller is told
+    the failed set at the failure time (the oracle); False: only what the on-board FDI isolates
+    reaches it (SPEC 6b; the CLI's default, ``--announce-failures`` gives the oracle). The API
+    default True is what every campaign flew before the FDI existed (a ``campaign.json`` without
+    the key is read as such).
     """
 
     controller: str = "mpc"
@@ -44,6 +48,7 @@ class CampaignSettings:
     noise: bool = False
     truth_errors: bool = False
     estimator: str = "truth"
+    announce: bool = True
 
     def __post_init__(self):
         from testbed.sim import CONTROLLERS, ESTIMATORS
@@ -77,7 +82,7 @@ class CampaignSettings:
                           maneuver=maneuver, duration_s=self.duration_s, delay_periods=self.delay_periods,
                           prediction=self.prediction, seed=self.seed if seed is None else int(seed),
                           noise=self.noise, truth_errors=self.truth_errors, estimator=self.estimator,
-                          failure_time_s=failure_time_s, extra=extra)
+                          failure_time_s=failure_time_s, announce=self.announce, extra=extra)
 
 
 @dataclass(frozen=True)

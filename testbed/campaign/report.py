@@ -6,6 +6,9 @@ rich. ``report.md`` goes into the output directory; with ``plot`` also
 95 % Wilson intervals, the thesis's figures as black ticks), ``time_fuel.png``
 (completion time [s] versus fuel [% of one tank] of every completed run) and
 ``distributions.png`` (their distributions per size: median, quartiles, p5-p95).
+Runs whose failures only the on-board FDI could find add an FDI table (isolations,
+latencies, false alarms); a report holding one controller both ways adds FDI against
+the oracle (issue 15: completion within 5 points, median time at most 10 s longer).
 """
 
 from __future__ import annotations
@@ -13,13 +16,20 @@ from __future__ import annotations
 from pathlib import Path
 
 from testbed.campaign.store import load_records
-from testbed.campaign.summary import BOTH, class_rows, coverage
+from testbed.campaign.summary import BOTH, class_rows, coverage, labelled
 
 #: Thesis Table 6.3 (6DOF): failure cases handled [%], computed over symmetry classes
 #: (42.8 = 3/7, 4.8 = 1/21, 85.7 = 6/7, 71.4 = 15/21); thruster 9 failed: completion time [s], fuel [%].
 THESIS = {"piecewise": {"1": 100.0, "2": 42.8, "3": 4.8, "time_s": 90.0, "fuel_pct": 2.5},
           "mpc": {"1": 100.0, "2": 85.7, "3": 71.4, "time_s": 35.0, "fuel_pct": 2.6}}
 SIZE_NAMES = {"1": "single", "2": "double", "3": "triple"}
+#: issue 15's FDI-vs-oracle bounds: completion rate within 5 points, median time at most 10 s longer
+FDI_VS_ORACLE = {"rate_points": 5.0, "median_time_s": 10.0}
+
+
+def base_name(label: str) -> str:
+    """"mpc (FDI)" -> "mpc" (summary.labelled's suffixes)."""
+    return label.split(" (")[0]
 
 
 def _cell(r: dict, h: dict, kind: str, n: int) -> str:
@@ -126,6 +136,73 @@ def class_table(records: list[dict], cov: dict) -> tuple[list[str], list[list[st
     return head, rows
 
 
+def fdi_table(cov: dict) -> tuple[list[str], list[list[str]]] | None:
+    """Per controller and size, over its runs flown without the oracle: failures injected, those
+    commanded after the injection, isolated in their true mode (k/n, %, 95 % Wilson), isolation
+    latency after the first commanded firing and after the injection [s] (median / p95), runs with
+    a false alarm (or an isolation of a healthy thruster). None when no run used the FDI."""
+    head = ["controller", "size", "runs", "failures (commanded)", "isolated in their mode",
+            "of the commanded", "latency after first firing [s] median / p95",
+            "latency after injection [s] median / p95", "runs with a false alarm"]
+    rows = []
+    for c, e in cov.items():
+        for sz, b in e["by_size"].items():
+            f = b.get("fdi")
+            if not f:
+                continue
+            rows.append([c, SIZE_NAMES.get(sz, sz), str(f["runs"]), f"{f['failures']} ({f['commanded']})",
+                         _rate(f["isolated_correctly"]), _rate(f["isolated_correctly_of_commanded"]),
+                         _mp(f["latency_after_first_firing_s"]), _mp(f["latency_after_injection_s"]),
+                         str(f["runs_with_false_alarm"])])
+    return (head, rows) if rows else None
+
+
+def _rate(r: dict) -> str:
+    if not r["n"]:
+        return "-"
+    return f"{r['k']}/{r['n']} ({r['pct']:.1f} %) [{r['ci95_pct'][0]:.1f}, {r['ci95_pct'][1]:.1f}]"
+
+
+def _mp(q: dict, fmt: str = ".1f") -> str:
+    return f"{_num(q.get('median'), fmt)} / {_num(q.get('p95'), fmt)}" if q and q.get("n") else "-"
+
+
+def fdi_vs_oracle(cov: dict) -> tuple[list[str], list[list[str]]] | None:
+    """Per controller flown both ways and size: handled from both maneuvers [%] (Wilson 95 %) and
+    the median completion time [s] through the FDI and with the oracle, their differences, and
+    whether issue 15's bounds (FDI_VS_ORACLE) hold. None unless some controller is in both."""
+    head = ["controller", "size", "FDI handled", "oracle handled", "difference [points]",
+            "FDI median t_c [s]", "oracle median t_c [s]", "difference [s]", "within the bounds"]
+    rows = []
+    for c in sorted({base_name(k) for k in cov}):
+        f, o = cov.get(f"{c} (FDI)"), cov.get(f"{c} (oracle)")
+        if not (f and o):
+            continue
+        for sz in sorted(set(f["by_size"]) & set(o["by_size"])):
+            bf, bo = f["by_size"][sz], o["by_size"][sz]
+            rf, ro = bf["rates"][BOTH]["combinations"], bo["rates"][BOTH]["combinations"]
+            tf, to = bf["completion_time_s"]["median"], bo["completion_time_s"]["median"]
+            dr = None if rf["pct"] is None or ro["pct"] is None else rf["pct"] - ro["pct"]
+            dt = None if tf is None or to is None else tf - to
+            ok = (dr is not None and dt is not None and dr >= -FDI_VS_ORACLE["rate_points"]
+                  and dt <= FDI_VS_ORACLE["median_time_s"])
+            rows.append([c, SIZE_NAMES.get(sz, sz), _rate(rf), _rate(ro), _num(dr, "+.1f"), _num(tf), _num(to),
+                         _num(dt, "+.1f"), "yes" if ok else "no"])
+    return (head, rows) if rows else None
+
+
+def extra_tables(cov: dict) -> list[tuple[str, list[str], list[list[str]]]]:
+    """The FDI tables that apply to these records (title, head, rows)."""
+    out = []
+    t = fdi_table(cov)
+    if t:
+        out.append(("On-board FDI (failures not announced)", *t))
+    t = fdi_vs_oracle(cov)
+    if t:
+        out.append(("FDI against the oracle (issue 15: within 5 points, median at most 10 s longer)", *t))
+    return out
+
+
 def md_table(head, rows) -> str:
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     out += ["| " + " | ".join(r) + " |" for r in rows]
@@ -151,7 +228,10 @@ def notes(cov: dict) -> list[str]:
                      f"{', '.join(f'{t:g}' for t in b['failure_times_s'])} s)" if b["draws"] > 1 else "")
             out.append(f"{c}, {SIZE_NAMES.get(s, s)}: combinations: {b['combinations_note']}; "
                        f"{b['simulated_runs']} runs, {b['errors']} errors, {b['refused']} refused{draws}")
-        out.append(f"{c}: code {', '.join(e['code'])}; maneuvers {', '.join(e['maneuvers'])}")
+        known = sorted({b.get("failures_known_by") or "-" for b in e["by_size"].values()})
+        known_txt = {"fdi": "found by the on-board FDI (not announced)", "oracle": "announced (oracle)"}
+        out.append(f"{c}: code {', '.join(e['code'])}; maneuvers {', '.join(e['maneuvers'])}; failures "
+                   + ", ".join(known_txt.get(k, k) for k in known))
         if len(e["code"]) > 1:
             out.append(f"WARNING {c}: its records come from {len(e['code'])} code versions; the figures mix "
                        f"controllers (re-run into a fresh directory for one version)")
@@ -185,7 +265,7 @@ def why_lines(records: list[dict]) -> list[str]:
 def print_tables(cov: dict, markdown: bool = False, note: str | None = None, records=None) -> None:
     from rich.console import Console
 
-    tabs = [("Failure cases handled (thesis Table 6.3 layout)", *table_6_3(cov, records))]
+    tabs = [("Failure cases handled (thesis Table 6.3 layout)", *table_6_3(cov, records)), *extra_tables(cov)]
     if records is not None:
         tabs.append(("Per symmetry class", *class_table(records, cov)))
     lines = ([note] if note else []) + notes(cov) + (why_lines(records) if records else [])
@@ -206,7 +286,9 @@ def report_markdown(cov: dict, records: list[dict], dirs) -> str:
     h2, r2 = class_table(records, cov)
     lines = ["# Failure-case coverage campaign", "", "Sources: " + ", ".join(f"`{d}`" for d in dirs), "",
              "## Failure cases handled (thesis Table 6.3 layout)", "", md_table(h1, r1), "",
-             *[f"- {n}" for n in notes(cov) + why_lines(records)], "", "## Per symmetry class", "",
+             *[f"- {n}" for n in notes(cov) + why_lines(records)], "",
+             *[x for title, h, r in extra_tables(cov) for x in (f"## {title}", "", md_table(h, r), "")],
+             "## Per symmetry class", "",
              "Cells: completed (yes/no, or k/n members) with completion time [s] and fuel [% of one tank].", "",
              md_table(h2, r2), ""]
     return "\n".join(lines)
@@ -215,7 +297,7 @@ def report_markdown(cov: dict, records: list[dict], dirs) -> str:
 def write_report(dirs: list[Path], out: Path, markdown: bool = False, plot: bool = False,
                  quiet: bool = False) -> tuple[dict, Path, list[Path]]:
     """Reads the directories' records, prints the tables (unless ``quiet``), writes report.md (+ PNGs)."""
-    records = [r for d in dirs for r in load_records(d)]
+    records = labelled([r for d in dirs for r in load_records(d)])
     if not records:
         raise ValueError(f"no records in {', '.join(map(str, dirs))}")
     vehicles = {r["vehicle"] for r in records}

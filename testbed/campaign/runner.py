@@ -112,7 +112,8 @@ def _base(settings: CampaignSettings, spec: RunSpec, code: str) -> dict:
             "representative": spec.representative, "maneuver": spec.maneuver, "duration_s": settings.duration_s,
             "seed": spec.seed, "failure_time_s": spec.failure_time_s, "noise": settings.noise,
             "truth_errors": settings.truth_errors, "estimator": settings.estimator,
-            "status": "ok", "error": None, **{k: None for k in SUMMARY_FIELDS}, "completed": False,
+            "announce": settings.announce, "status": "ok", "error": None, **{k: None for k in SUMMARY_FIELDS},
+            "completed": False,
             "code": code, "sim_options": opts}
 
 

@@ -22,7 +22,17 @@ set at one draw. For each controller and failure-set size:
   share its geometry, so it describes these failure sets under dispersions,
   not other vehicles;
 * completion time [s] and fuel [% of one tank] over the completed runs, as
-  median and p95.
+  median and p95;
+* ``fdi`` (runs whose failures were not announced, so the on-board FDI had to
+  find them; SPEC 6b ``fdi`` of each run summary): per injected failure,
+  whether it was commanded after its injection (a valve never opened cannot
+  be seen), isolated in its true mode, and the isolation latency [s] after
+  its first commanded firing and after its injection (median / p95); runs
+  with a false alarm or an isolation naming a healthy thruster.
+
+A controller's records flown with the failures announced (the oracle) and
+through the FDI are reported apart when one report holds both:
+``labelled`` names them "CTRL (FDI)" and "CTRL (oracle)".
 """
 
 from __future__ import annotations
@@ -87,6 +97,54 @@ def _class_handled(idx: dict, c, maneuvers, draw) -> bool:
     return True
 
 
+def announced(r: dict) -> bool:
+    """Was the controller told the failures (the oracle)? Records before the FDI existed were."""
+    a = r.get("announce")
+    if a is None:
+        a = (r.get("sim_options") or {}).get("announce", True)
+    return bool(a)
+
+
+def labelled(records: list[dict]) -> list[dict]:
+    """The records, those of a controller flown both with and without the oracle renamed (copies)
+    "CTRL (oracle)" / "CTRL (FDI)" so that their coverage is counted apart; ``base_controller``
+    keeps the name."""
+    def base(r):
+        return r.get("base_controller", r["controller"])
+
+    kinds: dict[str, set] = defaultdict(set)
+    for r in records:
+        kinds[base(r)].add(announced(r))
+    out = []
+    for r in records:
+        c = base(r)
+        name = c + (" (oracle)" if announced(r) else " (FDI)") if len(kinds[c]) > 1 else c
+        out.append({**r, "controller": name, "base_controller": c})
+    return out
+
+
+def fdi_stats(runs: list[dict]) -> dict | None:
+    """The FDI figures of runs (records) flown without the oracle; None if there are none with an
+    ``fdi`` summary. Latencies [s]: isolation time minus the failed thruster's first commanded
+    firing at or after the injection (``after_first_firing``) and minus the injection time."""
+    runs = [r for r in runs if not announced(r) and r.get("status") == "ok" and (r.get("summary") or {}).get("fdi")]
+    if not runs:
+        return None
+    ev = [e for r in runs for e in r["summary"]["fdi"]["events"]]
+    seen = [e for e in ev if e.get("first_commanded_s") is not None]
+    right = [e for e in ev if e.get("isolated_as") == e["mode"]]
+    lat = [e["isolated_s"] - e["first_commanded_s"] for e in right if e.get("first_commanded_s") is not None]
+    return {"runs": len(runs), "failures": len(ev), "commanded": len(seen),
+            "isolated_correctly": rate(len(right), len(ev)),
+            "isolated_correctly_of_commanded": rate(sum(e.get("isolated_as") == e["mode"] for e in seen),
+                                                    len(seen)),
+            "latency_after_first_firing_s": median_p95(lat),
+            "latency_after_injection_s": median_p95(e["isolated_s"] - e["injected_s"] for e in right),
+            "runs_with_false_alarm": sum(bool(r["summary"]["fdi"].get("false_alarms")) for r in runs),
+            "runs_all_isolated": sum(all(e.get("isolated_as") == e["mode"] for e in r["summary"]["fdi"]["events"])
+                                     for r in runs)}
+
+
 def size_coverage(recs: dict, controller: str, vehicle: str, size: int, maneuvers) -> dict:
     """The coverage entry of one size (see the module docstring)."""
     mine = {k: r for k, r in recs.items() if k[0] == controller}
@@ -135,8 +193,14 @@ def size_coverage(recs: dict, controller: str, vehicle: str, size: int, maneuver
             "fuel_pct": median_p95(r["fuel_pct"] for r in ok),
             "median_completion_time_s": _median(r["completion_time_s"] for r in ok),
             "median_fuel_pct": _median(r["fuel_pct"] for r in ok),
+            "failures_known_by": _known_by(sim), "fdi": fdi_stats(sim),
             "per_maneuver_median_completion_time_s": {
                 m: _median(r["completion_time_s"] for r in ok if r["maneuver"] == m) for m in maneuvers}}
+
+
+def _known_by(runs: list[dict]) -> str | None:
+    kinds = {announced(r) for r in runs}
+    return None if not kinds else "mixed" if len(kinds) > 1 else "oracle" if kinds.pop() else "fdi"
 
 
 def basis_note(basis: dict) -> str:
@@ -151,7 +215,7 @@ def basis_note(basis: dict) -> str:
 
 def coverage(records: list[dict], sizes=None, maneuvers=None, controllers=None) -> dict:
     """Controller -> {"vehicle", "maneuvers", "by_size": {size: entry}} over the records' last versions."""
-    recs = latest(records)
+    recs = latest(labelled(records))
     out = {}
     for ctrl in controllers or sorted({r["controller"] for r in recs.values()}):
         mine = {k: r for k, r in recs.items() if r["controller"] == ctrl}
