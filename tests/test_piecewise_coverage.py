@@ -2,7 +2,8 @@
 
 Singles only here (24 short runs, every combination simulated); doubles and
 triples at 300 s are a command, not a test:
-    tfr-hil campaign --controller piecewise --sizes 1,2,3 --all --announce-failures --out out/campaign-piecewise-all --json
+    tfr-hil campaign --controller piecewise --sizes 1,2,3 --all --announce-failures \
+        --out out/campaign-piecewise-all --json
 (measured: 12/12 singles, 18/66 doubles, 12/220 triples; 1/1, 3/7, 1/21 classes,
 the thesis's 100 % / 42.8 % / 4.8 % of Table 6.3).
 """
