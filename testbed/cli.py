@@ -70,7 +70,8 @@ def cmd_sim(a) -> int:
                       duration_s=a.duration, delay_periods=a.delay_periods, prediction=not a.no_prediction,
                       seed=a.seed, noise=a.noise, truth_errors=a.truth_errors, attitude_error=a.attitude_error,
                       mpc_variant=a.mpc_variant, estimator=a.estimator, failure_time_s=a.failure_time,
-                      failure_mode=a.failure_mode, announce=a.announce_failures)
+                      failure_mode=a.failure_mode, announce=a.announce_failures,
+                      extra={} if a.mpc_max_iter is None else {"mpc_max_iter": a.mpc_max_iter})
     cb, prog = _progress(f"sim {a.vehicle} {a.controller}")
     with prog:
         res = run_sim(opts, cb)
@@ -97,6 +98,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="mode of the --failed thrusters: stuck-off (default) or stuck-on")
     p.add_argument("--announce-failures", action="store_true",
                    help="tell the controller the failed mask (oracle); default: only the on-board FDI's isolation")
+    p.add_argument("--mpc-max-iter", type=int, default=None, metavar="N",
+                   help="MPC: at most N SQP iterations per solve, no restarts (1: real-time iteration)")
     p.add_argument("--plot", metavar="DIR", help="write PNG plots to DIR")
     p.set_defaults(func=cmd_sim)
     for hook in _HOOKS:

@@ -79,6 +79,7 @@ class MPCController:
         self._prev: np.ndarray | None = None
         self.records: list[SolveRecord] = []
         self.variant: str | None = None          # set by make_mpc / the daemon (run summaries)
+        self.max_iter: int | None = None         # set by make_mpc with an iteration cap (capped_iterations)
         self._h = problem.period
         self._dist = np.zeros(problem.params.f_ext.shape)   # a_d [m/s^2] in the model (options.disturbance)
         self._dist_problems: tuple | None = None            # (a_d bytes, problem, near problem)
@@ -245,7 +246,10 @@ class MPCController:
 
     def summary_extra(self) -> dict:
         """Run-summary fields (testbed/sim.py): the variant and the model's actuation."""
-        return {"mpc_variant": self.variant, "mpc_actuation": self.problem.actuation.value}
+        out = {"mpc_variant": self.variant, "mpc_actuation": self.problem.actuation.value}
+        if self.max_iter is not None:
+            out["mpc_max_iter"] = self.max_iter
+        return out
 
     def stats(self) -> dict:
         """Solver statistics of the run (SPEC 6a `solver` block)."""
@@ -350,7 +354,7 @@ def make_mpc(vehicle, mask, x_ref, opts) -> MPCController:
     """CONTROLLERS factory for testbed/sim.py: the thesis NLP (Table 6.2 /
     6.5) with the SimOptions delay/prediction/attitude-error switches and the
     variant ``opts.mpc_variant`` (or ``opts.extra["mpc_variant"]``; default
-    "tuned"), see ``variant_settings``."""
+    "tuned"), see ``variant_settings``; ``opts.extra["mpc_max_iter"]``: ``capped_iterations``."""
     from groundstation.mpc.model import AttitudeError
 
     extra = getattr(opts, "extra", None) or {}
@@ -358,8 +362,24 @@ def make_mpc(vehicle, mask, x_ref, opts) -> MPCController:
     pov, cov = variant_settings(vehicle, variant)
     att = AttitudeError(getattr(opts, "attitude_error", "half-angle"))
     problem = MPCProblem.thesis(vehicle, mask, attitude_error=att, **pov)
+    max_iter = extra.get("mpc_max_iter")  # in extra, so that campaign record ids stay what they were
+    if max_iter is not None:
+        problem = capped_iterations(problem, max_iter)
     ctrl = MPCController(problem, x_ref, mask, MPCControllerOptions(
         delay_periods=int(getattr(opts, "delay_periods", 0)), prediction=bool(getattr(opts, "prediction", True)),
         **cov))
     ctrl.variant = variant
+    ctrl.max_iter = max_iter
     return ctrl
+
+
+def capped_iterations(problem: MPCProblem, max_iter: int) -> MPCProblem:
+    """The problem with at most ``max_iter`` SQP iterations per solve and no restarts: the
+    real-time-iteration scheme (thesis 7.3, future work) at ``max_iter`` = 1, where each solve
+    takes one SQP step from the shifted warm start (eq. 5.5) and the next solve continues
+    from there; the last iterate is flown whether or not it has converged."""
+    import dataclasses
+
+    if isinstance(max_iter, bool) or not isinstance(max_iter, int) or max_iter < 1:
+        raise ValueError(f"mpc max iterations must be an integer >= 1, got {max_iter!r}")
+    return dataclasses.replace(problem, restarts=0, sqp=dataclasses.replace(problem.sqp, max_iter=max_iter))
