@@ -266,6 +266,7 @@ class DaemonProcess:
         self.state_file = state_file
         self.trigger = trigger
         self.silent = False  # mode "silent": no schedules, no heartbeats (the satellite's failsafe takes over)
+        self.k_phase: int | None = None  # the last phase handled
         self.T = period
         self.q: queue.Queue = queue.Queue()
         self.subs = []
@@ -325,6 +326,10 @@ class DaemonProcess:
                 self.want = controller_by_name(str(d.get("controller"))).name
             else:
                 raise ValueError(f"unknown command {what!r}")
+            if self.want is not None and self.k_phase is not None and not self.silent:
+                # up now, stamped with the last phase, not at the next one: the relay forwards it at its
+                # next phase, so the satellite applies it one period sooner (console: effect within 1 s)
+                self._send_commands(self.k_phase, self.k_phase * self.T)
             self.put("event", {"type": "command", "what": what, "ok": True, "id": d.get("id")})
         except (ValueError, KeyError, TypeError) as e:
             self.put("event", {"type": "command", "what": what, "ok": False, "error": str(e), "id": d.get("id")})
@@ -340,6 +345,7 @@ class DaemonProcess:
         from protocol.bus import KEY_SYNC
 
         t_phase = k * self.T
+        self.k_phase = k
         for r in self.ep.poll(t_phase):
             self.link["received"] += 1
             name = r.msg.get_type()
