@@ -66,6 +66,7 @@ from protocol.messages import (
     ScheduleRequest,
     SolverStatus,
     StateEstimate,
+    ThrusterState,
     encode_schedule,
 )
 from protocol.messages import Vehicle as WireVehicle
@@ -144,6 +145,32 @@ def _overrides(d: dict) -> dict:
     return out
 
 
+def health_from_message(m, n_thrusters: int) -> dict:
+    """Checked fields of a TFR_THRUSTER_HEALTH frame; ValueError naming the bad field (the frame is
+    then counted as bad and changes nothing). ``isolated_s``: per thruster the FDI's isolation time
+    [s sim] or None; ``confidence``: its margin [nats] (0: not isolated by the FDI)."""
+    n = int(m.n_thrusters)
+    if n != n_thrusters:
+        raise ValueError(f"thruster health for {n} thrusters, the vehicle has {n_thrusters}")
+    state = np.array(m.state[:n], int)
+    known = {int(s) for s in ThrusterState}
+    if any(int(s) not in known or s == ThrusterState.UNKNOWN for s in state):
+        raise ValueError(f"thruster health state {state.tolist()}: each of the {n} entries must be one of "
+                         f"{sorted(known - {int(ThrusterState.UNKNOWN)})} (TFR_THRUSTER_STATE)")
+    if int(m.failed_mask) >> n:
+        raise ValueError(f"thruster health failed_mask {int(m.failed_mask):#x} has bits beyond thruster {n}")
+    iso_ms = [int(x) for x in m.isolated_ms[:n]]
+    t_ms = int(m.time_us) / 1e3
+    if any(x != ISOLATED_NONE and x > t_ms for x in iso_ms):
+        raise ValueError(f"thruster health isolated_ms {iso_ms} later than the frame's time {t_ms:g} ms")
+    return {"k": int(m.k), "failed_mask": int(m.failed_mask), "state": state,
+            "confidence": [int(c) for c in m.confidence[:n]],
+            "isolated_s": [None if x == ISOLATED_NONE else x / 1e3 for x in iso_ms]}
+
+
+ISOLATED_NONE = 2 ** 32 - 1  # TFR_THRUSTER_HEALTH.isolated_ms: not isolated by the FDI
+
+
 class GroundStation:
     """Delay-compensated MPC on requests; no sockets (the process below owns them)."""
 
@@ -153,6 +180,8 @@ class GroundStation:
         self.x_ref = np.asarray(x_ref, float)
         self.operator_mask = vehicle.mask(operator_failed or [])
         self.sat_mask = np.zeros(vehicle.n_thrusters, bool)
+        self.health_off = np.zeros(vehicle.n_thrusters, bool)  # stuck-off per TFR_THRUSTER_HEALTH
+        self.stuck_on = np.zeros(vehicle.n_thrusters, bool)  # stuck-on per TFR_THRUSTER_HEALTH
         self.paused = False
         self.wire = WireVehicle.SIXDOF if vehicle.dof == 6 else WireVehicle.THREEDOF
         self.records: list[dict] = []
@@ -163,7 +192,21 @@ class GroundStation:
     # ------------------------------------------------------------ configuration
     @property
     def mask(self) -> np.ndarray:
-        return self.operator_mask | self.sat_mask
+        return self.operator_mask | self.sat_mask | self.health_off
+
+    def set_health(self, state: np.ndarray) -> bool:
+        """The satellite's TFR_THRUSTER_HEALTH states (n,) (TFR_THRUSTER_STATE values): stuck-off ones
+        join the MPC's mask (not announced, this is how the ground learns a failure); stuck-on ones
+        are kept. The controller is rebuilt at once when the mask changes, so the next request (which
+        the satellite sends at once after an isolation) is answered by the re-planned MPC. True if
+        the mask changed."""
+        st = np.asarray(state, int)
+        self.health_off = st == ThrusterState.FAILED_OFF
+        self.stuck_on = st == ThrusterState.FAILED_ON
+        if np.array_equal(self.mask, self._mask_used):
+            return False
+        self._build()
+        return True
 
     def _make(self, cfg: DaemonConfig, x_ref: np.ndarray, mask: np.ndarray) -> MPCController:
         """A controller for (cfg, x_ref, mask); ValueError on any bad value, nothing stored."""
@@ -386,10 +429,11 @@ class DaemonProcess:
             self.link["schedules_rejected"] = int(ack.rejected_total)
             self.put("ack", {"k": ack.k_now, "schedule_id": ack.schedule_id, "result": key, "detail": ack.detail})
         elif name == "TFR_THRUSTER_HEALTH":
-            n = int(m.n_thrusters)
-            if n != gs.v.n_thrusters:
-                raise ValueError(f"thruster health for {n} thrusters, the vehicle has {gs.v.n_thrusters}")
-            self.put("health", {"k": int(m.k), "failed_mask": int(m.failed_mask), "state": list(m.state[:n])})
+            h = health_from_message(m, gs.v.n_thrusters)
+            changed = gs.set_health(h["state"])
+            self.put("health", {"k": h["k"], "failed_mask": h["failed_mask"], "state": h["state"].tolist(),
+                                "confidence": h["confidence"], "isolated_s": h["isolated_s"],
+                                "mask_changed": changed, "mask": [int(i) + 1 for i in np.flatnonzero(gs.mask)]})
         elif name == "TFR_COMMAND_ACK":
             self.put("command", {"k": int(t_phase / self.T + 0.5), **self.cmd.on_ack(m)})
 

@@ -105,6 +105,8 @@ CommandResult = _dialect_enum("CommandResult", "TFR_COMMAND_RESULT", "TFR_COMMAN
 """TFR_COMMAND_RESULT: ACCEPTED = 0, DUPLICATE, STALE, WRONG_VEHICLE, UNKNOWN_CONTROLLER, NO_TARGET, ..."""
 Controller = _dialect_enum("Controller", "TFR_CONTROLLER", "TFR_CONTROLLER_")
 """TFR_CONTROLLER: MPC = 0, PD_MIX, PD_PINV, PD_ACTIVE_SET, PD_ACTIVE_SET_WEIGHTED, PIECEWISE, SAFE."""
+ThrusterState = _dialect_enum("ThrusterState", "TFR_THRUSTER_STATE", "TFR_THRUSTER_")
+"""TFR_THRUSTER_STATE: UNKNOWN = 0, OK, FAILED_OFF, FAILED_ON, DEGRADED, MISALIGNED."""
 COMMAND_MSG_IDS = {n: getattr(dialect(), f"MAVLINK_MSG_ID_{n}")
                    for n in ("TFR_TARGET_STATE", "TFR_CONTROLLER_SELECT", "TFR_FAILURE_MASK")}
 """Ground-to-satellite commands (TFR_COMMAND_ACK.command names one of these ids)."""

@@ -180,7 +180,7 @@
       <field type="uint8_t" name="detail">Reason detail: thruster number (FAILED_THRUSTER), step index + 1 (OUT_OF_RANGE), 0 otherwise.</field>
     </message>
     <message id="43704" name="TFR_THRUSTER_HEALTH">
-      <description>Thruster health and failure status (satellite to ground, on change and every 10 periods). Entries beyond n_thrusters: NaN / 0. Payload 173 bytes.</description>
+      <description>Thruster health and failure status (satellite to ground, on change and every 10 periods): the plant's valve status, the operator's mask and the on-board FDI's isolations (stuck-off, stuck-on). Entries beyond n_thrusters: NaN / 0. Payload 233 bytes.</description>
       <field type="uint64_t" name="time_us" units="us">Sim time, us since run start.</field>
       <field type="uint32_t" name="k">Period index.</field>
       <field type="float[12]" name="thrust_factor">Estimated thrust as a fraction of nominal, 0..1.5; NaN: not estimated.</field>
@@ -190,6 +190,8 @@
       <field type="uint16_t" name="valve_open_mask" display="bitmask">Valves open at time_us (from the plant's valve status), bit i-1 = thruster i.</field>
       <field type="uint8_t[12]" name="state" enum="TFR_THRUSTER_STATE">Health per thruster (index i-1 = thruster i).</field>
       <field type="uint8_t" name="n_thrusters">Thrusters of the vehicle: 12 (6DOF) or 6 (3DOF).</field>
+      <field type="uint8_t[12]" name="confidence">On-board FDI isolation confidence per thruster: the log-likelihood margin of the declared hypothesis over nominal and every other hypothesis, in nats, rounded and saturated at 255; 0: not isolated by the FDI.</field>
+      <field type="uint32_t[12]" name="isolated_ms" units="ms">Sim time the FDI isolated the thruster, ms since run start; 4294967295 (UINT32_MAX): not isolated by the FDI.</field>
     </message>
     <message id="43720" name="TFR_TARGET_STATE">
       <description>Maneuver for the on-board controllers (ground to satellite): the goal state the PD laws hold and the piecewise planner reaches, and the start state the piecewise plan starts from (thesis 4.3.1). Applied at the next period boundary; acked with TFR_COMMAND_ACK. Payload 221 bytes.</description>

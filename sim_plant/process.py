@@ -119,7 +119,9 @@ class PlantProcessConfig:
 
     vehicle : "6dof" | "3dof" | TOML path. x0 : initial truth state. duration_s :
     run length [s sim]. clock / factor : clock mode and pace (paced only).
-    failures : failures known at start (any start time). cmd_timeout_s : lockstep
+    failures : failures known at start (any start time). announce_failures : THR_STATUS.fault_mask
+    reports them (the valve driver as an oracle); False (default): 0, a failure is only physical and
+    the satellite must find it itself (issue 15). cmd_timeout_s : lockstep
     wall timeout for THR_CMD and for each live participant's done [s wall].
     absent_factor : lockstep only: while a participant that was alive is gone
     (e.g. a crashed ground station), the plant paces at this many sim seconds
@@ -144,6 +146,7 @@ class PlantProcessConfig:
     clock: ClockMode = ClockMode.LOCKSTEP
     factor: float = 1.0
     failures: list[ThrusterFailure] = field(default_factory=list)
+    announce_failures: bool = False
     cmd_timeout_s: float = 30.0
     participant_timeout_s: float = 60.0
     absent_factor: float = 10.0
@@ -388,6 +391,8 @@ class PlantProcess:
 
     def _fault_mask(self, t: float) -> int:
         m = 0
+        if not self.cfg.announce_failures:
+            return m
         for fl in self.plant.thrusters.failures:
             if fl.start_time_s <= t:
                 m |= 1 << (fl.thruster - 1)
@@ -555,6 +560,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--factor", type=float, default=1.0, help="pace factor (paced mode)")
     p.add_argument("--failure", action="append", default=[], metavar="JSON",
                    help='failure at start, e.g. \'{"thruster": 9, "start_time_s": 0}\' (repeatable)')
+    p.add_argument("--announce-failures", action="store_true",
+                   help="report failures in THR_STATUS.fault_mask (default: 0, the satellite's FDI finds them)")
     p.add_argument("--zenoh-connect", action="append", default=[], metavar="tcp/127.0.0.1:PORT")
     p.add_argument("--zenoh-listen", action="append", default=[], metavar="tcp/127.0.0.1:PORT")
     p.add_argument("--ready-file", type=Path, help="write {pty, pid} here once the CAN pty is open")
@@ -583,7 +590,8 @@ def run_from_args(a) -> int:
     fails = [ThrusterFailure(**json.loads(s)) for s in a.failure]
     cfg = PlantProcessConfig(vehicle=a.vehicle, x0=a.x0, duration_s=a.duration, seed=a.seed, noise=a.noise,
                              truth_errors=a.truth_errors, clock=ClockMode(a.clock), factor=a.factor,
-                             failures=fails, cmd_timeout_s=a.cmd_timeout, out_dir=a.out,
+                             failures=fails, announce_failures=a.announce_failures, cmd_timeout_s=a.cmd_timeout,
+                             out_dir=a.out,
                              require=a.require, join_timeout_s=a.join_timeout, can_interface=a.can_interface,
                              can_channel=a.can_channel, can_bitrate=a.can_bitrate,
                              events=[json.loads(s) for s in a.event])

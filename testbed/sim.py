@@ -207,28 +207,48 @@ def run_sim(opts: SimOptions, progress: Callable[[int, int], None] | None = None
 
 
 def fdi_summary(fdi: FDI, opts: SimOptions, first_cmd: dict) -> dict:
-    """The run summary's ``fdi`` (SPEC 6b): one event per injected failure (``detected_s``: the first
+    """The run summary's ``fdi`` of an offline run (fdi_events_summary on the FDI's record)."""
+    return fdi_events_summary([(tid, opts.failure_mode, opts.failure_time_s) for tid in opts.failed],
+                              fdi.alarms, [{"thruster": i.thruster, "mode": i.mode, "t_s": i.t,
+                                            "onset_s": i.onset_s, "margin": i.margin} for i in fdi.isolations],
+                              first_cmd, fdi.held)
+
+
+def first_commanded(t: np.ndarray, on_times: np.ndarray, failures: list[tuple[int, str, float]]) -> dict:
+    """Per failed thruster, the start [s sim] of its first commanded firing at or after its injection
+    (``on_times[j]`` [s]: the period starting at ``t[j]``); None if it never fired."""
+    out = {}
+    for tid, _, t_f in failures:
+        j = np.flatnonzero((t[:len(on_times)] >= t_f - 1e-9) & (on_times[:, tid - 1] > 0))
+        out[tid] = float(t[j[0]]) if j.size else None
+    return out
+
+
+def fdi_events_summary(failures: list[tuple[int, str, float]], alarms: list[float], isolations: list[dict],
+                       first_cmd: dict, held: int | None) -> dict:
+    """The run summary's ``fdi`` (SPEC 6b) from injected ``failures`` (thruster, mode, injected [s]),
+    the FDI's alarm times [s], its ``isolations`` ({thruster, mode, t_s, onset_s, margin}) and the first
+    commanded firing per failed thruster: one event per injected failure (``detected_s``: the first
     alarm at or after the injection; ``isolated_s`` / ``isolated_as``: the first isolation naming the
-    thruster; ``first_commanded_s``: the start of its first commanded firing at or after the
-    injection), ``false_alarms`` (alarms before the injection, or in a run without failures, plus
-    isolations naming a thruster that was not failed) and ``missed`` (failures not isolated in their
-    mode by the end of the run)."""
-    t_f = opts.failure_time_s
+    thruster; ``first_commanded_s``), ``false_alarms`` (alarms before the first injection, or in a run
+    without failures, plus isolations naming a thruster that was not failed) and ``missed`` (failures
+    not isolated in their mode by the end of the run)."""
+    failed = {tid for tid, _, _ in failures}
+    t_first = min((t_f for _, _, t_f in failures), default=None)
     events = []
-    for tid in opts.failed:
-        det = next((a for a in fdi.alarms if a >= t_f - 1e-9), None)
-        iso = next((i for i in fdi.isolations if i.thruster == tid), None)
-        events.append({"thruster": tid, "mode": opts.failure_mode, "injected_s": t_f,
+    for tid, mode, t_f in failures:
+        det = next((a for a in alarms if a >= t_f - 1e-9), None)
+        iso = next((i for i in isolations if i["thruster"] == tid), None)
+        events.append({"thruster": tid, "mode": mode, "injected_s": t_f,
                        "first_commanded_s": first_cmd.get(tid), "detected_s": det,
-                       "isolated_s": None if iso is None else iso.t,
-                       "isolated_as": None if iso is None else iso.mode})
-    early = [a for a in fdi.alarms if not opts.failed or a < t_f - 1e-9]
-    wrong = [i for i in fdi.isolations if i.thruster not in opts.failed]
-    wrong = [i for i in wrong if i.t not in early]  # an isolation without an alarm is its own detection
+                       "isolated_s": None if iso is None else iso["t_s"],
+                       "isolated_as": None if iso is None else iso["mode"]})
+    early = [a for a in alarms if t_first is None or a < t_first - 1e-9]
+    wrong = [i for i in isolations if i["thruster"] not in failed]
+    wrong = [i for i in wrong if i["t_s"] not in early]  # an isolation without an alarm is its own detection
     return {"events": events, "false_alarms": len(early) + len(wrong),
-            "missed": sum(e["isolated_as"] != e["mode"] for e in events), "held_periods": fdi.held,
-            "isolations": [{"thruster": i.thruster, "mode": i.mode, "t_s": i.t, "onset_s": i.onset_s,
-                            "margin": round(i.margin, 1)} for i in fdi.isolations]}
+            "missed": sum(e["isolated_as"] != e["mode"] for e in events), "held_periods": held,
+            "isolations": [{**i, "margin": round(i["margin"], 1)} for i in isolations]}
 
 
 def _estimate(v: Vehicle, res, opts: SimOptions) -> np.ndarray:

@@ -16,7 +16,7 @@ EXPECTED_PAYLOAD = {
     "TFR_SCHEDULE_REQUEST": 8 + 4 + 13 * 4 + 48 * 2 + 2 + 1 + 1 + 1 + 1,           # 166
     "TFR_SCHEDULE": 8 + 4 * 3 + 4 + 4 + 48 * 4 + 2 + 9,                             # 231
     "TFR_SCHEDULE_ACK": 8 + 4 * 4 + 3,                                              # 27
-    "TFR_THRUSTER_HEALTH": 8 + 4 + 12 * 4 + 12 * 4 + 12 * 4 + 2 + 2 + 12 + 1,       # 173
+    "TFR_THRUSTER_HEALTH": 8 + 4 + 12 * 4 + 12 * 4 + 12 * 4 + 2 + 2 + 12 + 1 + 12 + 12 * 4,  # 233
     "TFR_TARGET_STATE": 8 + 4 + 13 * 8 + 13 * 8 + 1,                                # 221 (double 8)
     "TFR_CONTROLLER_SELECT": 8 + 4 + 1 + 1,                                         # 14
     "TFR_FAILURE_MASK": 8 + 4 + 2 + 1,                                              # 15

@@ -12,7 +12,10 @@ One call per control period k, after the plant's sensor sample of k arrived::
    frames refused by the wire (unsigned, bad signature, replay) are nacked too;
    ground commands (target, controller, failure mask) are judged and applied
    here, at the period boundary, in arrival order (commands.py; TFR_COMMAND_ACK);
-3. estimation (Kalman filter, estimator.py);
+3. estimation (Kalman filter, estimator.py) and fault detection and isolation
+   (fdi.py) on the estimator's rate: a thruster it isolates stuck-off joins the
+   detected mask (reported at once, and the ground is asked for a schedule at
+   once so the MPC re-plans without it); stuck-on ones are reported;
 4. at a request period (k == commit_end), when the ground MPC flies:
    commit the on-times of k..k+c-1 from the buffer (null thrust where none is
    scheduled while the link is up, the safe mode while it is down), send
@@ -47,12 +50,14 @@ from protocol.messages import (
 from satellite_fw.emulated.commands import Commands
 from satellite_fw.emulated.schedule import ScheduleBuffer, bits_mask, mask_bits, wire_vehicle
 from satellite_fw.gnc.estimator import Estimator
+from satellite_fw.gnc.fdi import FDI
 from satellite_fw.gnc.safe_mode import SafeKind, SafeMode
 from sim_plant.vehicle import Vehicle
 
 _WIRE_TO_RESULT = {Reject.UNSIGNED: ScheduleResult.UNSIGNED, Reject.BAD_SIGNATURE: ScheduleResult.BAD_SIGNATURE,
                    Reject.REPLAY: ScheduleResult.REPLAY, Reject.STALE_STREAM: ScheduleResult.REPLAY}
 SCHEDULE_MSG_ID = 43702
+UINT32_MAX = 2 ** 32 - 1  # TFR_THRUSTER_HEALTH.isolated_ms: not isolated
 
 
 @dataclass(frozen=True)
@@ -101,6 +106,7 @@ class SatelliteLoop:
         self.c = cfg.update_factor
         self.buffer = ScheduleBuffer(vehicle, cfg.hold_periods or 2 * self.c)
         self.est = Estimator(vehicle)
+        self.fdi = FDI(vehicle)
         self.safe = SafeMode(vehicle, cfg.safe)
         self.failed = np.zeros(vehicle.n_thrusters, bool)
         self.detected = np.zeros(vehicle.n_thrusters, bool)
@@ -130,11 +136,16 @@ class SatelliteLoop:
     def _health(self, k: int, t: float):
         n = self.v.n_thrusters
         pad = 12 - n
-        state = [2 if f else 1 for f in self.failed] + [0] * pad
+        on = self.fdi.health == "stuck-on"
+        state = [2 if f else 3 if o else 1 for f, o in zip(self.failed, on, strict=True)] + [0] * pad
+        conf, iso_ms = [0] * 12, [UINT32_MAX] * 12
+        for i in self.fdi.isolations:
+            conf[i.thruster - 1] = min(255, max(1, round(i.margin)))
+            iso_ms[i.thruster - 1] = round(i.t * 1e3)
         return dialect().MAVLink_tfr_thruster_health_message(
             round(t * 1e6), k, [0.0 if f else 1.0 for f in self.failed] + [math.nan] * pad,
-            self.on_total.tolist() + [math.nan] * pad, self.fires.tolist() + [0] * pad, mask_bits(self.failed),
-            0, state, n)
+            self.on_total.tolist() + [math.nan] * pad, self.fires.tolist() + [0] * pad,
+            mask_bits(self.failed | on), 0, state, n, conf, iso_ms)
 
     def _command(self, msg, k: int, t: float, msgs: list, events: list) -> None:
         """Judge and apply one ground command at this period boundary (commands.py); ack it."""
@@ -170,6 +181,22 @@ class SatelliteLoop:
             if self.cmds.onboard and not self.cmds.rebuild(detected):
                 self._controller_changed(k, events)
         self._set_failed(self.cmds.known(self.detected))
+
+    def _fdi_step(self, k: int, t: float, events: list) -> None:
+        """3b. FDI on this period's estimate; a stuck-off isolation joins the detected mask (as the
+        plant's fault bits do) and asks the ground for a schedule at once."""
+        n_iso, n_alarms = len(self.fdi.isolations), len(self.fdi.alarms)
+        self.fdi.update(t, self.last_on, self.failed, self.est.rate)
+        if len(self.fdi.alarms) > n_alarms:
+            events.append({"type": "fdi-alarm"})
+        for iso in self.fdi.isolations[n_iso:]:
+            events.append({"type": "fdi", "thruster": iso.thruster, "mode": iso.mode, "onset_s": iso.onset_s,
+                           "margin": round(iso.margin, 3)})
+            self._health_dirty = True
+            if iso.mode == "stuck-off":
+                self._health_step(k, 1 << (iso.thruster - 1), events)
+                if not self.cmds.onboard:
+                    self.commit_end = k  # re-plan now: the next request carries the new mask
 
     def _inbound(self, k: int, t: float, received, rejected, msgs: list, events: list) -> None:
         """2. Any verified frame proves the link; schedules to the buffer, then the commands, judged in
@@ -261,6 +288,7 @@ class SatelliteLoop:
         # 3. estimate, link
         x = self.est.step(self.last_on, self.failed, sample.position, sample.attitude, sample.rate,
                           sample.gyro, sample.fix)
+        self._fdi_step(k, t, events)
         link = self.link_ok(t)
         if self._link_ok and not link:
             self.stats["link_lost_events"] += 1

@@ -41,6 +41,7 @@ import numpy as np
 from sim_plant.vehicle import Vehicle
 
 HEALTH = ("nominal", "stuck-off", "stuck-on")
+ONSET_TIE_NATS = 1e-6  # onsets whose log-likelihoods differ by less are equally likely [nats]
 
 
 def _chi2_sf(x: float, k: int) -> float:
@@ -213,8 +214,10 @@ class FDI:
         c0 = np.concatenate([[0.0], np.cumsum(q0)])  # prefix sums of q0
         ch = np.concatenate([np.zeros((1,) + qh.shape[1:]), np.cumsum(qh[::-1], axis=0)])[::-1]  # suffix
         L = -0.5 * (c0[:K, None, None] + q1 + ch[1:K + 1])  # (onset, mode, thruster)
-        best_o = np.argmax(L, axis=0)
         Lb = np.max(L, axis=0)  # (mode, thruster)
+        # onsets before the thruster's first informative period tie (up to rounding): the latest onset
+        # within ONSET_TIE_NATS of the best, so the estimate does not hang on the last bits
+        best_o = K - 1 - np.argmax((L >= Lb - ONSET_TIE_NATS)[::-1], axis=0)
         Lb[0, self.health != "nominal"] = -np.inf  # already isolated: not a new hypothesis
         Lb[1, self.health != "nominal"] = -np.inf
         L_nom = -0.5 * c0[K]

@@ -9,7 +9,9 @@
  *     TFR_SCHEDULE_ACK); schedule frames refused by signing are nacked and counted too; then the
  *     ground commands are judged and applied in arrival order (commands.h, TFR_COMMAND_ACK);
  *     partial schedules that can no longer be in time are nacked INCOMPLETE;
- *  3. estimation (estimator.h), link monitor (link_mon.h);
+ *  3. estimation (estimator.h), fault detection and isolation on its rate (fdi.h: a thruster
+ *     isolated stuck-off joins the detected mask, is reported at once and a request goes up at
+ *     once; stuck-on ones are reported), link monitor (link_mon.h);
  *  4. at a request period (k >= commit_end), unless an on-board controller flies: commit the
  *     on-times of k..k+c-1 (from the buffer;
  *     null thrust where none is scheduled while the link is up; safe mode while it is down),
@@ -28,6 +30,7 @@
 
 #include "commands.h"
 #include "estimator.h"
+#include "fdi.h"
 #include "link_mon.h"
 #include "safe_mode.h"
 #include "sched_buf.h"
@@ -86,7 +89,9 @@ enum loop_event_type {
     LOOP_EV_SAFE_EXIT,
     LOOP_EV_MODE,        /**< a: new mode */
     LOOP_EV_COMMAND,     /**< a: msgid, b: command id, result, detail */
-    LOOP_EV_CONTROLLER   /**< a: controller now flying (TFR_CONTROLLER) */
+    LOOP_EV_CONTROLLER,  /**< a: controller now flying (TFR_CONTROLLER) */
+    LOOP_EV_FDI,         /**< a: thruster isolated (1-based), b: enum fdi_health */
+    LOOP_EV_FDI_ALARM    /**< rising edge of the FDI's detection test */
 };
 
 struct loop_event {
@@ -126,10 +131,11 @@ struct loop {
     int c;
     struct sched_buf buf;
     struct estimator est;
+    struct fdi fdi;
     struct safe_mode safe;
     struct link_mon link;
     uint16_t failed;             /**< known mask: detected | operator's (commands.h) */
-    uint16_t detected;           /**< failures the plant's fault bits reported */
+    uint16_t detected;           /**< failures the plant's fault bits reported or the FDI isolated stuck-off */
     struct cmd_state cmd;
     int64_t commit_end;
     double committed[LOOP_MAX_C][TFR_MAX_THRUSTERS];

@@ -27,6 +27,7 @@ struct tfr_fdi_consts {
     double threshold;            /**< chi2_{1-p}(W m): detection threshold */
     double llr, llr_quiet;       /**< isolation margins after an alarm / without one [nats] */
     double rate_limit;           /**< [rad/s] above this the FDI holds */
+    double onset_tie_nats;       /**< onsets this close in log-likelihood tie: the latest is taken */
 };
 
 struct tfr_vehicle {

@@ -113,13 +113,18 @@ static int isolate(struct fdi *f, double t, double llr)
         for (int i = 0; i < n; i++) {
             best_o[a][i] = 0;
             Lb[a][i] = -INFINITY;
+            double L[FDI_MAX_BUF];
             for (int o = 0; o < K; o++) {
-                double L = -0.5 * (c0[o] + q1[o][a][i] + ch[o + 1][a][i]);
-                if (L > Lb[a][i]) {
-                    Lb[a][i] = L;
-                    best_o[a][i] = o;
-                }
+                L[o] = -0.5 * (c0[o] + q1[o][a][i] + ch[o + 1][a][i]);
+                if (L[o] > Lb[a][i]) Lb[a][i] = L[o];
             }
+            /* onsets before the first informative period tie up to rounding: the latest one within
+             * onset_tie_nats of the best */
+            for (int o = K - 1; o >= 0; o--)
+                if (L[o] >= Lb[a][i] - v->fdi.onset_tie_nats) {
+                    best_o[a][i] = o;
+                    break;
+                }
             if (f->health[i] != FDI_NOMINAL) Lb[a][i] = -INFINITY; /* already isolated */
         }
     double L_nom = -0.5 * c0[K], first = -INFINITY, second = -INFINITY;

@@ -29,6 +29,7 @@ int loop_init(struct loop *l, const struct tfr_vehicle *v, const struct loop_cfg
     int rc = sched_buf_init(&l->buf, v, cfg->hold_periods ? cfg->hold_periods : 2 * c);
     if (rc != 0) return rc;
     estimator_init(&l->est, v);
+    fdi_init(&l->fdi, v);
     safe_mode_init(&l->safe, v, cfg->safe);
     link_mon_init(&l->link, cfg->link_timeout_s);
     cmd_init(&l->cmd, v);
@@ -86,12 +87,21 @@ static void health_add(struct loop *l, struct loop_out *out, const struct loop_i
     h->k = (uint32_t)in->k;
     for (int i = 0; i < TFR_MAX_THRUSTERS; i++) {
         bool used = i < v->n_thrusters, failed = used && (l->failed >> i & 1u);
+        bool on = used && l->fdi.health[i] == FDI_STUCK_ON;
         h->thrust_factor[i] = used ? (failed ? 0.0f : 1.0f) : NAN;
         h->on_time_total[i] = used ? (float)l->on_total[i] : NAN;
         h->fire_count[i] = used ? l->fires[i] : 0;
-        h->state[i] = used ? (failed ? TFR_THRUSTER_FAILED_OFF : TFR_THRUSTER_OK) : TFR_THRUSTER_UNKNOWN;
+        h->state[i] = used ? (failed ? TFR_THRUSTER_FAILED_OFF : on ? TFR_THRUSTER_FAILED_ON : TFR_THRUSTER_OK)
+                           : TFR_THRUSTER_UNKNOWN;
+        h->confidence[i] = 0;
+        h->isolated_ms[i] = UINT32_MAX;
+        if (used && !isnan(l->fdi.iso_t[i])) { /* the FDI's margin [nats], 1..255, and its time */
+            long c = lround(l->fdi.iso_margin[i]);
+            h->confidence[i] = (uint8_t)(c < 1 ? 1 : c > 255 ? 255 : c);
+            h->isolated_ms[i] = (uint32_t)llround(l->fdi.iso_t[i] * 1e3);
+        }
     }
-    h->failed_mask = l->failed;
+    h->failed_mask = (uint16_t)(l->failed | fdi_bits(&l->fdi, FDI_STUCK_ON));
     h->valve_open_mask = 0;
     h->n_thrusters = (uint8_t)v->n_thrusters;
 }
@@ -112,16 +122,21 @@ static void controller_changed(struct loop *l, const struct loop_in *in, struct 
 }
 
 /* 1. health: the plant's fault bits join the detected mask; the on-board controller is rebuilt for it. */
-static void step_health(struct loop *l, const struct loop_in *in, struct loop_out *out)
+static void join_detected(struct loop *l, const struct loop_in *in, struct loop_out *out, uint16_t bits)
 {
     uint16_t all = (uint16_t)((1u << l->v->n_thrusters) - 1u);
-    uint16_t detected = (uint16_t)(l->detected | (in->fault_bits & all));
+    uint16_t detected = (uint16_t)(l->detected | (bits & all));
     if (detected != l->detected) {
         l->detected = detected;
         event_add(out, LOOP_EV_HEALTH, cmd_known(&l->cmd, detected), 0, 0, 0, 0);
         if (cmd_onboard(&l->cmd) && !cmd_rebuild(&l->cmd, detected)) controller_changed(l, in, out);
     }
     set_failed(l, cmd_known(&l->cmd, l->detected));
+}
+
+static void step_health(struct loop *l, const struct loop_in *in, struct loop_out *out)
+{
+    join_detected(l, in, out, in->fault_bits);
 }
 
 /* 2b. one ground command: judged, applied at this boundary, acked. */
@@ -171,6 +186,18 @@ static void step_inbound(struct loop *l, const struct loop_in *in, struct loop_o
 static bool step_estimate(struct loop *l, const struct loop_in *in, struct loop_out *out, double *x)
 {
     estimator_step(&l->est, l->have_last_on ? l->last_on : NULL, l->failed, &in->sample, x);
+    /* 3b. FDI on this estimate: stuck-off joins the detected mask and a request goes up at once */
+    uint32_t n_alarms = l->fdi.n_alarms;
+    int got = fdi_update(&l->fdi, in->t, l->have_last_on ? l->last_on : NULL, l->failed, l->est.rate);
+    if (l->fdi.n_alarms != n_alarms) event_add(out, LOOP_EV_FDI_ALARM, 0, 0, 0, 0, 0);
+    if (got) {
+        event_add(out, LOOP_EV_FDI, (uint32_t)got, l->fdi.health[got - 1], 0, 0, 0);
+        l->health_dirty = true;
+        if (l->fdi.health[got - 1] == FDI_STUCK_OFF) {
+            join_detected(l, in, out, (uint16_t)(1u << (got - 1)));
+            if (!cmd_onboard(&l->cmd)) l->commit_end = in->k; /* re-plan now, with the new mask */
+        }
+    }
     enum link_event lev = link_mon_update(&l->link, in->t, in->k);
     if (lev == LINK_EVENT_LOST) {
         l->stats.link_lost_events++;
@@ -362,6 +389,14 @@ int loop_event_format_json(const struct loop *l, const struct loop_event *ev, in
     case LOOP_EV_CONTROLLER:
         m = snprintf(p, left, "\"type\": \"controller\", \"controller\": \"%s\"}", onboard_name((int)ev->a));
         break;
+    case LOOP_EV_FDI_ALARM: m = snprintf(p, left, "\"type\": \"fdi-alarm\"}"); break;
+    case LOOP_EV_FDI: {
+        int i = (int)ev->a - 1;
+        m = snprintf(p, left, "\"type\": \"fdi\", \"thruster\": %u, \"mode\": \"%s\", \"onset_s\": %.17g, "
+                              "\"margin\": %.3f}", ev->a, ev->b == FDI_STUCK_ON ? "stuck-on" : "stuck-off",
+                     l->fdi.iso_onset[i], l->fdi.iso_margin[i]);
+        break;
+    }
     }
     if (m < 0 || (size_t)m >= left) return -TFR_ENOSPC;
     return n + m;

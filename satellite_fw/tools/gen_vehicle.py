@@ -24,7 +24,7 @@ sys.path.insert(0, str(ROOT))
 
 from satellite_fw.gnc.allocation import PINV_RCOND, MixingAllocator  # noqa: E402
 from satellite_fw.gnc.estimator import estimator_config  # noqa: E402
-from satellite_fw.gnc.fdi import FDI  # noqa: E402
+from satellite_fw.gnc.fdi import FDI, ONSET_TIE_NATS  # noqa: E402
 from satellite_fw.gnc.pd import PDGains  # noqa: E402
 from satellite_fw.gnc.piecewise import LegTolerances, PiecewiseController  # noqa: E402
 from satellite_fw.gnc.registry import tuned_weights  # noqa: E402
@@ -78,7 +78,8 @@ def vehicle_c(name: str) -> str:
         .n_gyro = {est.n_gyro},
         .fdi = {{.sigma_gyro = {_f(fc.sigma_gyro)}, .n_gyro = {fc.n_gyro}, .impulse_sigma = {_f(fc.impulse_sigma)},
                 .W = {fc.W}, .W_iso = {fc.W_iso}, .threshold = {_f(fdi.threshold)}, .llr = {_f(fc.llr)},
-                .llr_quiet = {_f(fc.llr_quiet)}, .rate_limit = {_f(fc.rate_limit)}}},
+                .llr_quiet = {_f(fc.llr_quiet)}, .rate_limit = {_f(fc.rate_limit)},
+                .onset_tie_nats = {_f(ONSET_TIE_NATS)}}},
         .est_dist0_sigma_m_s2 = {_f(est.dist0_sigma)}, .est_dist_walk = {_f(est.dist_walk)},
         .mix = {{
         {mix_rows}}},

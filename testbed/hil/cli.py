@@ -30,6 +30,11 @@ def add_run_flags(p: argparse.ArgumentParser) -> None:
                    help="mpc (the ground MPC) or an on-board one: pd-mix, pd-pinv, pd-active-set, "
                         "pd-active-set-weighted, piecewise (commanded over MAVLink, flown by the satellite)")
     p.add_argument("--failed", type=_ids, default=None, help="failed-off thruster ids, e.g. 9 or 3,9")
+    p.add_argument("--failure-time", type=float, default=None, metavar="S",
+                   help="injection time of the failures [s sim] (default: the scenario's start_time_s, 0)")
+    p.add_argument("--failure-mode", default=None, help="mode of the failures: stuck-off, stuck-on, ...")
+    p.add_argument("--announce-failures", action="store_true", default=None,
+                   help="the plant reports failures over CAN (the oracle); default: only the on-board FDI")
     p.add_argument("--maneuver", choices=["representative", "reverse"], default=None)
     p.add_argument("--duration", type=float, default=None, help="run length [s sim]")
     p.add_argument("--seed", type=int, default=None)
@@ -74,7 +79,8 @@ def scenario_from_args(a):
                             controller=a.controller, attitude_error=a.attitude_error, satellite_kind=a.satellite,
                             mpc_variant=a.mpc_variant, can_interface=a.can_interface, can_bitrate=a.can_bitrate,
                             radio_transport=a.radio, baud=a.baud, observer=a.observer,
-                            passphrase_file=a.passphrase_file)
+                            passphrase_file=a.passphrase_file, failure_time_s=a.failure_time,
+                            failure_mode=a.failure_mode, announce_failures=a.announce_failures)
     if a.ideal:
         if a.noise or a.truth_errors:
             raise ValueError("--ideal turns sensor noise and truth errors off: do not combine it with "

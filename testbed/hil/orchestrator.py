@@ -330,6 +330,7 @@ def _plant_argv(sc: Scenario, out: Path, x0, zep: str) -> list[str]:
             "--zenoh-connect", zep, "--ready-file", str(out / "plant.ready"), "--out", str(out),
             "--start-file", str(out / "start"), "--require", "relay,ground"]
     argv += ["--noise"] * sc.noise + ["--truth-errors"] * sc.truth_errors
+    argv += ["--announce-failures"] * sc.announce_failures
     for f in sc.failures:
         argv += ["--failure", json.dumps({"thruster": f.thruster, "mode": f.mode,
                                           "start_time_s": f.start_time_s, "thrust_factor": f.thrust_factor})]
@@ -355,7 +356,7 @@ def _ground_argv(sc: Scenario, out: Path, v, x0, x_ref, port: int, mav_peer: int
     argv += ["--realtime-factor", str(factor)] if factor else []
     if sc.controller.name != "mpc":  # flown on board: the ground commands mask, target (and start), controller
         argv += ["--controller", sc.controller.name, "--start=" + ",".join(repr(float(x)) for x in x0[:n])]
-        argv += ["--failed", ",".join(str(t) for t in sc.failed)] if sc.failed else []
+        argv += ["--failed", ",".join(str(t) for t in sc.failed)] if sc.failed and sc.announce_failures else []
     return argv
 
 
@@ -492,6 +493,8 @@ def summarize(sc: Scenario, out: Path, rec: Recorder, wall: float) -> dict:
         "events": [e for e in rec.events if e.get("type") not in ("alive",)][:50],
         "out": str(out),
     })
+    s["fdi"] = _fdi_summary(out, tr, plant)
+    s["announce_failures"] = sc.announce_failures
     s.update(wiring.hardware_summary(sc, out, relay, float(tr["t"][-1]), wall))
     c = v.update_factor
     s["solver"]["deadline_s"] = c * v.period - sc.controller.margin_s
@@ -501,6 +504,29 @@ def summarize(sc: Scenario, out: Path, rec: Recorder, wall: float) -> dict:
     except Exception as e:  # noqa: BLE001 - plots must never lose the run's summary
         s["plots_error"] = str(e)
     return s
+
+
+def _fdi_summary(out: Path, tr, plant: dict) -> dict:
+    """The satellite's FDI record (its "fdi-alarm" / "fdi" events in satellite_events.jsonl, twin and
+    firmware alike) against the plant's injected failures: the run summary's ``fdi`` as in `sim`."""
+    from testbed.sim import fdi_events_summary, first_commanded
+
+    alarms, isos = [], []
+    try:
+        with open(out / "satellite_events.jsonl") as f:
+            for line in f:
+                if '"fdi' in line:
+                    e = json.loads(line)
+                    if e["type"] == "fdi-alarm":
+                        alarms.append(float(e["t"]))
+                    elif e["type"] == "fdi":
+                        isos.append({"thruster": int(e["thruster"]), "mode": e["mode"], "t_s": float(e["t"]),
+                                     "onset_s": float(e["onset_s"]), "margin": float(e["margin"])})
+    except (OSError, ValueError, KeyError):
+        pass
+    fails = [(int(f["thruster"]), str(f.get("mode", "stuck-off")), float(f.get("start_time_s", 0.0)))
+             for f in plant["failures"]]
+    return fdi_events_summary(fails, alarms, isos, first_commanded(tr["t"], tr["on_times"], fails), None)
 
 
 def _estimate_rms(v, out: Path, tr) -> dict | None:

@@ -24,9 +24,12 @@ Example (``scenarios/*.toml``; ``testbed/hil/default.toml`` = the embedded defau
     mpc_variant = "tuned"       # or "thesis" (averaged-force prediction model, ch. 6 exactly)
     [controller.mpc]            # MPCProblem.thesis overrides (Q, R, horizon ...)
 
-    [[failures]]                # physical failures in the plant (detected by the valve
-    thruster = 9                # driver and reported over CAN: the satellite and the
-    mode = "stuck-off"          # ground learn them within one period / request)
+    announce_failures = false   # true: the plant's valve driver reports failures over CAN (the
+                                # oracle; the satellite and the ground learn them within one period
+                                # / request); false: only the satellite's FDI finds them (issue 15)
+    [[failures]]                # physical failures in the plant
+    thruster = 9
+    mode = "stuck-off"
     start_time_s = 0.0
 
     [link]                      # both directions; [link.up] / [link.down] override
@@ -328,6 +331,7 @@ class Scenario:
     seed: int = 0
     noise: bool = True  # realistic by default (issue 13); `tfr-hil run --ideal`: off
     truth_errors: bool = True
+    announce_failures: bool = False  # the oracle on request only (issue 15)
     clock: ClockSpec = field(default_factory=ClockSpec)
     controller: ControllerSpec = field(default_factory=ControllerSpec)
     failures: tuple[FailureSpec, ...] = ()
@@ -342,7 +346,7 @@ class Scenario:
         _checked(self, {"name": _text, "vehicle": _one_of("6dof", "3dof"),
                         "maneuver": _one_of("representative", "reverse"),
                         "duration_s": _number(0.0, lo_open=True, unit="s"), "seed": _integer(0),
-                        "noise": _bool, "truth_errors": _bool})
+                        "noise": _bool, "truth_errors": _bool, "announce_failures": _bool})
         try:
             _link(self.link)
         except ValueError as e:
@@ -430,8 +434,8 @@ def with_overrides(s: Scenario, **kw) -> Scenario:
     A new ``vehicle`` without ``failed`` carries the scenario's failures (and injections) over to the
     same physical thruster of the other vehicle (force direction and torque in the plane; 6DOF 9 is
     3DOF 5, digest sect. 2); a thruster without a counterpart is an error naming ``--failed``."""
-    top = {k: kw[k] for k in ("vehicle", "maneuver", "duration_s", "seed", "noise", "truth_errors")
-           if kw.get(k) is not None}
+    top = {k: kw[k] for k in ("vehicle", "maneuver", "duration_s", "seed", "noise", "truth_errors",
+                              "announce_failures") if kw.get(k) is not None}
     if kw.get("failed") is not None:
         top["failures"] = tuple(FailureSpec(int(t)) for t in kw["failed"])
     elif kw.get("vehicle") not in (None, s.vehicle):
@@ -439,6 +443,9 @@ def with_overrides(s: Scenario, **kw) -> Scenario:
                                 for f in s.failures)
         top["events"] = tuple(replace(e, thruster=counterpart(s.vehicle, kw["vehicle"], e.thruster))
                               if e.type == "inject" else e for e in s.events)
+    for key, name in (("failure_time_s", "start_time_s"), ("failure_mode", "mode")):
+        if kw.get(key) is not None:  # --failure-time / --failure-mode: every failure of the run
+            top["failures"] = tuple(replace(f, **{name: kw[key]}) for f in top.get("failures", s.failures))
     clock = s.clock
     if kw.get("clock_mode") is not None:
         clock = replace(clock, mode=kw["clock_mode"])
