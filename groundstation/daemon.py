@@ -145,6 +145,17 @@ def _overrides(d: dict) -> dict:
     return out
 
 
+def stuck_on_offset(v: Vehicle, stuck_on: np.ndarray) -> np.ndarray | None:
+    """Pair forces [N] of stuck-on thrusters: the valve open all period gives its peak thrust F on
+    its pair (+F on the pair's positive side, -F on its negative side); None if none is stuck on."""
+    if not np.any(stuck_on):
+        return None
+    off = np.zeros(v.n_pairs)
+    for p, (pos, neg) in enumerate(v.pairs):
+        off[p] = v.peak_thrust * (float(stuck_on[pos]) - float(stuck_on[neg]))
+    return off
+
+
 def health_from_message(m, n_thrusters: int) -> dict:
     """Checked fields of a TFR_THRUSTER_HEALTH frame; ValueError naming the bad field (the frame is
     then counted as bad and changes nothing). ``isolated_s``: per thruster the FDI's isolation time
@@ -202,9 +213,10 @@ class GroundStation:
         the mask changed."""
         st = np.asarray(state, int)
         self.health_off = st == ThrusterState.FAILED_OFF
-        self.stuck_on = st == ThrusterState.FAILED_ON
-        if np.array_equal(self.mask, self._mask_used):
+        on = st == ThrusterState.FAILED_ON
+        if np.array_equal(self.mask, self._mask_used) and np.array_equal(on, self.stuck_on):
             return False
+        self.stuck_on = on
         self._build()
         return True
 
@@ -212,7 +224,10 @@ class GroundStation:
         """A controller for (cfg, x_ref, mask); ValueError on any bad value, nothing stored."""
         att = AttitudeError(cfg.attitude_error)
         pov, cov = variant_settings(self.v, cfg.mpc_variant)
-        problem = MPCProblem.thesis(self.v, mask, attitude_error=att, **{**pov, **_overrides(cfg.mpc_overrides)})
+        # a stuck-on valve is not commanded (masked) and enters the prediction as the constant force it is
+        problem = MPCProblem.thesis(self.v, mask | self.stuck_on, attitude_error=att,
+                                    u_offset=stuck_on_offset(self.v, self.stuck_on),
+                                    **{**pov, **_overrides(cfg.mpc_overrides)})
         ctrl = MPCController(problem, x_ref, mask, MPCControllerOptions(
             delay_periods=problem.update_factor, prediction=cfg.prediction, deadline_s=None, **cov))
         ctrl.variant = cfg.mpc_variant

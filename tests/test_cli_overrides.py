@@ -47,6 +47,9 @@ LANDS_IN = {
     "baud": lambda s: s.radio.baud,
     "observer": lambda s: s.radio.observer,
     "passphrase_file": lambda s: s.radio.passphrase_file,
+    "failure_time": lambda s: s.failures[0].start_time_s,  # every failure of the run (the default's 9)
+    "failure_mode": lambda s: s.failures[0].mode,
+    "announce_failures": lambda s: s.announce_failures,
 }
 """Where each flag's value must land in the scenario (a new flag needs its line here)."""
 SAMPLES = {"observer": ["udpout:127.0.0.1:14550", "udpin:127.0.0.1:0", "14550"]}

@@ -25,7 +25,8 @@ TOKEN = "operator-token-for-the-test-0123456789"
 
 
 def _scenario(**kw):
-    return scn.with_overrides(scn.load(None), **kw)
+    # the plant announces an injected failure (the oracle): the console's inject path to the MPC's mask
+    return scn.with_overrides(scn.load(None), announce_failures=True, **kw)
 
 
 @pytest.fixture(scope="module")

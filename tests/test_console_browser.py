@@ -43,7 +43,8 @@ def _wait_json(path: Path, timeout: float) -> dict:
 def paced_run(tmp_path_factory):
     """A paced (x4) run of the default maneuver with no failure at start, console on; joined at the end."""
     out = tmp_path_factory.mktemp("console-browser") / "run"
-    sc = scn.with_overrides(scn.load(None), duration_s=80.0, failed=(), clock_mode="paced", factor=4.0)
+    sc = scn.with_overrides(scn.load(None), duration_s=80.0, failed=(), clock_mode="paced", factor=4.0,
+                            announce_failures=True)  # the plant announces the console's injection
     result: dict = {}
     th = threading.Thread(target=lambda: result.update(run_hil(sc, out, console=True)), daemon=True)
     th.start()

@@ -33,7 +33,8 @@ pytestmark = pytest.mark.skipif(not os.access(FIRMWARE_BIN, os.X_OK),
                                 reason="C firmware not built: make -C satellite_fw")
 
 # thesis 6.2: 3DOF, thruster 5 failed, c = 2; noise-free (the firmware-vs-twin comparisons need one plant)
-THREE = scn.ideal(scn.load(scn.SCENARIO_DIR / "3dof_thr5.toml"))
+# the failure announced by the plant (the oracle): these compare the loops, tests/test_fdi_health.py the FDI
+THREE = replace(scn.ideal(scn.load(scn.SCENARIO_DIR / "3dof_thr5.toml")), announce_failures=True)
 TRAJ_TOL_M = 1e-6
 """Firmware vs emulated truth trajectory [m]: same estimator, buffer, on-time and safe-mode arithmetic in
 double precision, so the lockstep runs agree to rounding (observed: bit-identical)."""

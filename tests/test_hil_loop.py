@@ -18,8 +18,10 @@ from testbed.hil.orchestrator import HilError, run_hil
 from testbed.hil.scenario import ClockSpec, EventSpec, FailureSpec
 from testbed.sim import SimOptions, run_sim
 
-# 6DOF representative, thruster 9 failed, MPC, lockstep; noise-free (as the offline references here)
-SIX = scn.ideal(scn.load(None))
+# 6DOF representative, thruster 9 failed, MPC, lockstep; noise-free (as the offline references here);
+# the failure announced by the plant (the oracle, as the offline references' default: these tests are
+# about the loop, not the FDI; tests/test_fdi_health.py flies it unannounced)
+SIX = replace(scn.ideal(scn.load(None)), announce_failures=True)
 THREE = replace(SIX, name="3dof-thr5", vehicle="3dof", duration_s=80.0, failures=(FailureSpec(5),))
 
 
@@ -135,7 +137,7 @@ def test_failure_scheduled_at_10_s_starts_at_10_s_and_reaches_mpc_within_one_req
     executes it: it starts at exactly 10.0 s."""
     sc = scn.load(scn.SCENARIO_DIR / "inject_midrun.toml")
     assert [(e.type, e.at_s, e.thruster) for e in sc.events] == [("inject", 10.0, 9)]
-    sc = replace(sc, duration_s=40.0)
+    sc = replace(sc, duration_s=40.0, announce_failures=True)  # THR_STATUS reports it (the oracle)
     s = run_hil(sc, tmp_path)
     inj = [e for e in _timeline(tmp_path, "tfr/plant/event") if e["type"] == "inject"]
     assert len(inj) == 1

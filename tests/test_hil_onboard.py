@@ -28,7 +28,9 @@ pytestmark = pytest.mark.skipif(not os.access(FIRMWARE_BIN, os.X_OK),
 
 def _sc(**kw):
     sat = kw.pop("satellite", "firmware")
-    sc = scn.with_overrides(scn.ideal(scn.load(None)), **kw)  # noise-free, as the offline references
+    # noise-free, as the offline references; the failure announced (the oracle: the ground commands the
+    # mask the on-board controller is built for, as offline)
+    sc = replace(scn.with_overrides(scn.ideal(scn.load(None)), **kw), announce_failures=True)
     return replace(sc, satellite=replace(sc.satellite, kind=sat))
 
 

@@ -132,10 +132,11 @@ class MPCController:
         satellite reports its committed on-times)."""
         pr = self._problems()[0]
         p, sched = pr.params, pr.period_schedule
+        off = 0.0 if pr.u_offset is None else pr.u_offset  # stuck-on valves: open all period, not windowed
         for i in range(n):
             u = self.flown(self._schedule.get(k + i, np.zeros(pr.n_controls)))
             for h, sc in sched:
-                x = rk4(f, 0.0, x, sc * u, p, h, 1, normalize=False)
+                x = rk4(f, 0.0, x, sc * u + off, p, h, 1, normalize=False)
             x = normalize_attitude(x)
         return x
 

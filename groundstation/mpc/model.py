@@ -107,15 +107,19 @@ class Model:
 
     def __init__(self, params, h: float, n_sub: int, horizon: int, sqrtQ: np.ndarray,
                  sqrtR: np.ndarray, umax: float, rows: np.ndarray, att: AttitudeError,
-                 x0: np.ndarray, x_ref: np.ndarray, normalize: bool = True, schedule=None):
+                 x0: np.ndarray, x_ref: np.ndarray, normalize: bool = True, schedule=None,
+                 u_offset: np.ndarray | None = None):
         """h [s], n_sub : RK4 sub-steps of one MPC step with the input held (averaged
         actuation); ``schedule`` (sequence of (h_i [s], scale_i)) replaces them when
-        given (windowed actuation, problem.substep_schedule)."""
+        given (windowed actuation, problem.substep_schedule). ``u_offset`` (m,) [N]:
+        constant pair forces added to every step's controls (a stuck-on thruster; its
+        derivative with respect to the controls is 0, the cost weighs the controls only)."""
         self.params, self.h, self.n_sub, self.P = params, h, n_sub, horizon
         self.schedule = None if schedule is None else tuple(schedule)
         self.sqrtQ, self.sqrtR, self.umax, self.rows, self.att = sqrtQ, sqrtR, umax, rows, att
         self.x0, self.x_ref, self.normalize = x0, x_ref, normalize
         self.m = sqrtR.size
+        self.u_offset = None if u_offset is None or not np.any(u_offset) else np.asarray(u_offset, float)
         # 6DOF: the error is linear in the state, its Jacobian depends on x_ref only
         self._E6 = error(x0, x_ref, att)[1] if x0.shape[0] == 13 else None
         self._Ju = np.diag(np.tile(sqrtR, horizon) * umax)      # d (R^1/2 u) / dz, constant
@@ -124,6 +128,8 @@ class Model:
 
     def rollout(self, z: np.ndarray, sens: bool, aux: dict | None = None):
         U = (self.umax * z).reshape(self.P, self.m)
+        if self.u_offset is not None:
+            U = U + self.u_offset
         return rollout_sens(self.x0, U, self.params, self.h, self.n_sub, self.normalize, sens,
                             schedule=self.schedule, aux=aux, cache=self._fwd)
 

@@ -109,6 +109,7 @@ class MPCProblem:
     restarts: int = 8
     feas_tol: float = 1e-6
     actuation: Actuation = Actuation.AVERAGED
+    u_offset: np.ndarray | None = None
 
     def __post_init__(self):
         v = self.vehicle
@@ -133,6 +134,11 @@ class MPCProblem:
         object.__setattr__(self, "actuation", Actuation(self.actuation))
         if self.params.D.shape[1] != m:
             raise ValueError("params must use pair inputs (params_from_vehicle(vehicle))")
+        if self.u_offset is not None:
+            off = np.asarray(self.u_offset, dtype=float)
+            if off.shape != (m,) or not np.all(np.isfinite(off)):
+                raise ValueError(f"u_offset must be {m} finite pair forces [N], got {off.tolist()}")
+            object.__setattr__(self, "u_offset", off)
 
     # ------------------------------------------------------------ factories
     @classmethod
@@ -194,7 +200,8 @@ class MPCProblem:
         x_ref = self._state(x_ref, "reference")
         sqrtQ, sqrtR, rows = self._model_constants
         return Model(self.params, self.step_length / self.substeps, self.substeps, self.horizon,
-                     sqrtQ, sqrtR, self.umax, rows, self.attitude_error, x0, x_ref, schedule=self.schedule)
+                     sqrtQ, sqrtR, self.umax, rows, self.attitude_error, x0, x_ref, schedule=self.schedule,
+                     u_offset=self.u_offset)
 
     def _state(self, x, name) -> np.ndarray:
         x = np.asarray(x, dtype=float).reshape(-1)

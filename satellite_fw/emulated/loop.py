@@ -5,8 +5,9 @@ One call per control period k, after the plant's sensor sample of k arrived::
     out = loop.step(k, t, sample, fault_bits, received, rejected)
 
 1. thruster health: the plant's fault bits (THR_STATUS) join the known-failed
-   mask; a change is reported to the ground (TFR_THRUSTER_HEALTH) and used by
-   the schedule validation and the estimator at once;
+   mask; a change is reported to the ground (TFR_THRUSTER_HEALTH), used by
+   the schedule validation and the estimator at once, and a schedule request
+   goes up in this period (the MPC re-plans for the new mask at once);
 2. inbound ground frames: any valid signed frame proves the link; schedule
    parts go to the buffer (verdict -> TFR_SCHEDULE_ACK, counted); schedule
    frames refused by the wire (unsigned, bad signature, replay) are nacked too;
@@ -180,6 +181,8 @@ class SatelliteLoop:
             events.append({"type": "health", "failed": [int(i) + 1 for i in np.flatnonzero(known)]})
             if self.cmds.onboard and not self.cmds.rebuild(detected):
                 self._controller_changed(k, events)
+            if not self.cmds.onboard:
+                self.commit_end = k  # re-plan now: this period's request carries the new mask
         self._set_failed(self.cmds.known(self.detected))
 
     def _fdi_step(self, k: int, t: float, events: list) -> None:
@@ -195,8 +198,6 @@ class SatelliteLoop:
             self._health_dirty = True
             if iso.mode == "stuck-off":
                 self._health_step(k, 1 << (iso.thruster - 1), events)
-                if not self.cmds.onboard:
-                    self.commit_end = k  # re-plan now: the next request carries the new mask
 
     def _inbound(self, k: int, t: float, received, rejected, msgs: list, events: list) -> None:
         """2. Any verified frame proves the link; schedules to the buffer, then the commands, judged in

@@ -4,7 +4,8 @@
  *        satellite_fw/emulated/loop.py step by step; time and frames come in as arguments).
  *
  * loop_step(k, t, sample, fault bits, verified ground frames, refused schedule frames):
- *  1. health: the plant's fault bits join the known-failed mask (a change is reported);
+ *  1. health: the plant's fault bits join the known-failed mask (a change is reported, and a
+ *     request goes up in this period so the MPC re-plans for it at once);
  *  2. inbound: any verified frame proves the link; schedule parts go to the buffer (verdict ->
  *     TFR_SCHEDULE_ACK); schedule frames refused by signing are nacked and counted too; then the
  *     ground commands are judged and applied in arrival order (commands.h, TFR_COMMAND_ACK);

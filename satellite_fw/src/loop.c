@@ -130,6 +130,7 @@ static void join_detected(struct loop *l, const struct loop_in *in, struct loop_
         l->detected = detected;
         event_add(out, LOOP_EV_HEALTH, cmd_known(&l->cmd, detected), 0, 0, 0, 0);
         if (cmd_onboard(&l->cmd) && !cmd_rebuild(&l->cmd, detected)) controller_changed(l, in, out);
+        if (!cmd_onboard(&l->cmd)) l->commit_end = in->k; /* re-plan now, with the new mask */
     }
     set_failed(l, cmd_known(&l->cmd, l->detected));
 }
@@ -193,10 +194,7 @@ static bool step_estimate(struct loop *l, const struct loop_in *in, struct loop_
     if (got) {
         event_add(out, LOOP_EV_FDI, (uint32_t)got, l->fdi.health[got - 1], 0, 0, 0);
         l->health_dirty = true;
-        if (l->fdi.health[got - 1] == FDI_STUCK_OFF) {
-            join_detected(l, in, out, (uint16_t)(1u << (got - 1)));
-            if (!cmd_onboard(&l->cmd)) l->commit_end = in->k; /* re-plan now, with the new mask */
-        }
+        if (l->fdi.health[got - 1] == FDI_STUCK_OFF) join_detected(l, in, out, (uint16_t)(1u << (got - 1)));
     }
     enum link_event lev = link_mon_update(&l->link, in->t, in->k);
     if (lev == LINK_EVENT_LOST) {

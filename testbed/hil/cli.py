@@ -32,7 +32,9 @@ def add_run_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--failed", type=_ids, default=None, help="failed-off thruster ids, e.g. 9 or 3,9")
     p.add_argument("--failure-time", type=float, default=None, metavar="S",
                    help="injection time of the failures [s sim] (default: the scenario's start_time_s, 0)")
-    p.add_argument("--failure-mode", default=None, help="mode of the failures: stuck-off, stuck-on, ...")
+    from testbed.hil.scenario import FAILURE_MODES
+
+    p.add_argument("--failure-mode", choices=FAILURE_MODES, default=None, help="mode of the failures")
     p.add_argument("--announce-failures", action="store_true", default=None,
                    help="the plant reports failures over CAN (the oracle); default: only the on-board FDI")
     p.add_argument("--maneuver", choices=["representative", "reverse"], default=None)
