@@ -115,3 +115,25 @@ def test_c_matches_python_on_recorded_inputs(cg, vehicle, controller):
         checked += 1
     assert checked >= 2
 
+
+
+@pytest.mark.parametrize("vehicle,failed", [("6dof", (9,)), ("6dof", (4, 9)), ("3dof", (1,))])
+def test_piecewise_c_matches_python_under_truth_errors_and_noise(cg, vehicle, failed):
+    """The robustness branches of the tracker (thrust-vector tilt and force gate of the translation,
+    one-way force brake, rate-only torque rows, brake while turning) on the states of a run with the
+    truth model's errors and sensor noise (the Kalman filter's estimates, what the controller saw)."""
+    v = load_vehicle(vehicle)
+    x0, xg = maneuver(v.dof, "representative")
+    mask, bits = _mask(v, failed)
+    res = run_sim(SimOptions(vehicle=vehicle, controller="piecewise", failed=failed, duration_s=150.0,
+                             noise=True, truth_errors=True, estimator="kf", seed=3))
+    py = onboard("piecewise", v, mask, x0, xg)
+    buf, rc = cg.controller(vehicle, ONBOARD["piecewise"], bits, x0, xg)
+    assert rc == 0
+    worst = 0.0
+    for k, x in enumerate(res.X[:-1]):
+        f_py = np.asarray(py.step(k, k * v.period, x), float)
+        f_c = cg.step(buf, k, k * v.period, x, v.n_thrusters)
+        worst = max(worst, float(np.max(np.abs(f_py - f_c))))
+    assert worst <= TOL_N, f"max |f_py - f_c| = {worst:.3g} N"
+    assert py.i == cg.lib.onboard_leg(buf) and py.i >= 2  # through the translation leg

@@ -95,10 +95,15 @@ class PDController:
         dth = (x[4] - r[4] + np.pi) % (2 * np.pi) - np.pi
         return np.array([-(g.wn_att ** 2 * J[0]) * dth - (2 * g.zeta_att * g.wn_att * J[0]) * (x[5] - r[5])])
 
-    def wrench(self, k: int, t: float, x: np.ndarray) -> np.ndarray:
-        """Body wrench [f_b; tau] for period k, each loop sampled at its own rate."""
+    def sample_force(self, k: int, x: np.ndarray) -> np.ndarray:
+        """The position loop's held inertial force [N] for period k (resampled on its own rate)."""
         if self._f_inertial is None or k % self._n_pos == 0:
             self._f_inertial = self.force_inertial(x)
+        return self._f_inertial
+
+    def wrench(self, k: int, t: float, x: np.ndarray) -> np.ndarray:
+        """Body wrench [f_b; tau] for period k, each loop sampled at its own rate."""
+        self.sample_force(k, x)
         if self._tau is None or k % self._n_att == 0:
             self._tau = self.torque(x)
         R = dcm(x[6:10]) if self.v.dof == 6 else rot2(x[4]).T  # inertial -> body

@@ -39,7 +39,8 @@ import numpy as np
 from satellite_fw.gnc.active_set import solve_bounded_lsq
 from satellite_fw.gnc.allocation import ActiveSetAllocator
 from satellite_fw.gnc.pd import PDController, PDGains
-from sim_plant.dynamics import qmul, quat_from_axis_angle
+from satellite_fw.gnc.registry import tuned_weights
+from sim_plant.dynamics import dcm, qmul, quat_from_axis_angle, rot2
 from sim_plant.goal import errors
 
 AXES = "xyz"
@@ -238,11 +239,12 @@ def _plan_3dof(cap, rows, x0, x_goal, delta, dist) -> Plan:
     return Plan(cap, fa, sgn, tuple(legs), rows)
 
 
-def pure_force_capacity(vehicle, mask, axis: int) -> float:
-    """Largest pure body force [N] along +axis and -axis (the smaller of the two), zero torque.
+def pure_force_capacities(vehicle, mask, axis: int) -> tuple[float, float]:
+    """Largest pure body force [N] along +axis and along -axis (zero torque and no other force).
 
     Bisection on the cone-membership test of ``capability`` with the thruster bounds:
-    s is attainable iff min |B u - s e|, 0 <= u <= u_hi, is zero.
+    s is attainable iff min |B u - s e|, 0 <= u <= u_hi, is zero. A direction the thrusters
+    outside ``mask`` cannot produce purely has capacity 0 (to the bisection's resolution).
     """
     B = vehicle.B_thrusters()
     hi = np.where(np.asarray(mask, bool), 0.0, vehicle.u_pair_max)
@@ -257,7 +259,12 @@ def pure_force_capacity(vehicle, mask, axis: int) -> float:
             attainable = np.linalg.norm(B @ x - target) <= 1e-9 * max(mid, 1e-12)
             lo_s, hi_s = (mid, hi_s) if attainable else (lo_s, mid)
         caps.append(lo_s)
-    return min(caps)
+    return caps[0], caps[1]
+
+
+def pure_force_capacity(vehicle, mask, axis: int) -> float:
+    """Largest pure body force [N] along +axis and -axis (the smaller of the two), zero torque."""
+    return min(pure_force_capacities(vehicle, mask, axis))
 
 
 class PiecewiseController:
@@ -270,6 +277,30 @@ class PiecewiseController:
     resulting cross-track velocity along the unavailable body force axis can
     never be removed (a slow drift out of the 5 cm band).
 
+    Robustness to the truth model (thruster magnitude and direction errors, inertia errors):
+
+    * Torque. The attitude loop commands every body torque through the active-set allocator with
+      the thesis 6.1.2 weights (0.95 per torque row, 0.05 per force row). About an axis without a
+      pure torque both ways (thruster 9 failed: z) the remaining thrusters still give either sign
+      at a small cost in force (thruster 4 alone: -z torque with +y force), so the rate and angle
+      that misaligned thrusters leave there are corrected instead of turning the body away from
+      the leg's attitude for ever. An axis where no working thruster gives one of the signs
+      (thrusters 4 and 9 failed: no -z torque at all) only brakes its rate (the PD's damping term):
+      a push toward the reference could overshoot where nothing pushes back.
+    * Forces likewise: bidirectional axes get the position loop's force; an axis with a pure force
+      one way only (thruster 9 failed: +y) only brakes the velocity, in that direction.
+    * Thrust vectoring on the translation leg. A misaligned thruster pushes a few per cent of the
+      along-track force across track, also along body axes with no pure force, where the position
+      loop cannot push back. As on a single-thrust-axis vehicle, the translation leg's attitude
+      reference is tilted so that the force axis e_f points along the position loop's inertial force
+      f (in the plane of e_f and each unavailable force axis e_u, by a rotation about the available
+      torque axis e_f x e_u):
+          theta = atan(f_u sat(f_f) / f_lim^2),   |theta| <= tilt_max_deg,
+      with f_f, f_u the components of f in the leg reference's body frame, f_lim the force axis's
+      clip and sat(f_f) = f_f clipped to +-f_lim, the along-track force flown. At full thrust e_f
+      then points along f (tan theta = f_u / f_lim); as the along-track force fades the tilt fades
+      with it (no sign flip when f_f crosses zero). The leg ends on its errors to the tilted reference.
+
     ``leg_log`` records (time [s], leg index, label) at every leg start;
     ``summary_extra()`` reports the plan for the run summary.
     """
@@ -277,39 +308,99 @@ class PiecewiseController:
     name = "piecewise"
 
     def __init__(self, vehicle, mask, x0, x_goal, gains: PDGains | None = None,
-                 tol: LegTolerances | None = None, force_fraction: float = 0.8):
+                 tol: LegTolerances | None = None, force_fraction: float = 0.8, tilt_max_deg: float = 10.0,
+                 gate_deg: float = 1.0, v_bias_m_s: float = 0.0005):
         if not 0.0 < force_fraction <= 1.0:
             raise ValueError(f"force_fraction must be in (0, 1], got {force_fraction}")
         self.v = vehicle
         self.plan = plan_piecewise(vehicle, mask, x0, x_goal)
         self.tol = tol or LegTolerances()
         nf = 3 if vehicle.dof == 6 else 2
-        self._f_lim = np.array([force_fraction * pure_force_capacity(vehicle, mask, i)
-                                if self.plan.wrench_rows[i] else 0.0 for i in range(nf)])
-        self.pd = PDController(vehicle, ActiveSetAllocator(vehicle, mask), self.plan.legs[0].x_ref, gains,
-                               name="piecewise")
+        self._nf = nf
+        caps = np.array([pure_force_capacities(vehicle, mask, i) for i in range(nf)])
+        # per axis [N]: +f_hi / -f_lo allowed; a one-way axis (pure force in one direction only)
+        # is used that way, the other direction is 0; f_lim: the bidirectional axes' clip
+        self._f_hi, self._f_lo = force_fraction * caps[:, 0], force_fraction * caps[:, 1]
+        self._f_lim = np.where(self.plan.wrench_rows[:nf], np.minimum(self._f_hi, self._f_lo), 0.0)
+        self._tilt_max = np.radians(tilt_max_deg)
+        # torque rows the PD drives in full: some working thruster gives each sign (purely or not)
+        B = vehicle.B_thrusters()[nf:, ~np.asarray(mask, bool)]
+        self._tq_pd = np.any(B > 0.0, axis=1) & np.any(B < 0.0, axis=1)
+        self.gate_deg, self.v_bias = gate_deg, v_bias_m_s
+        self.pd = PDController(vehicle, ActiveSetAllocator(vehicle, mask, weights=tuned_weights(vehicle)),
+                               self.plan.legs[0].x_ref, gains, name="piecewise")
         self.i = 0
+        self.ref = self.plan.legs[0].x_ref  # the current leg's (for translation: tilted) reference
         self.leg_log: list[tuple[float, int, str]] = [(0.0, 0, self.plan.legs[0].label())]
 
     def _leg_done(self, x: np.ndarray) -> bool:
         leg, tol = self.plan.legs[self.i], self.tol
-        pe, ae, sp, rt = errors(self.v.dof, x, leg.x_ref)
+        pe, ae, sp, rt = errors(self.v.dof, x, self.ref)
         if leg.kind is LegKind.ROTATE:
             return ae <= tol.attitude_deg and rt <= tol.rate_deg_s
         return (pe <= tol.position_m and sp <= tol.speed_m_s
                 and ae <= tol.attitude_deg and rt <= tol.rate_deg_s)
+
+    def _tilted(self, k: int, x: np.ndarray) -> np.ndarray:
+        """The translation leg's reference, tilted toward the position loop's force (class doc)."""
+        leg, nf, fa = self.plan.legs[self.i], self._nf, self.plan.force_axis
+        ref = leg.x_ref.copy()
+        f_in = self.pd.sample_force(k, x)
+        f = (dcm(ref[6:10]) if nf == 3 else rot2(ref[4]).T) @ f_in  # in the leg reference's body frame
+        torques = self.plan.capability.torque_axes
+        for u in range(nf):
+            if self.plan.wrench_rows[u]:
+                continue
+            # body rotation axis e_f x e_u = s e_a (3DOF: x cross y = +z)
+            a, s = (3 - fa - u, 1.0 if (u - fa) % 3 == 1 else -1.0) if nf == 3 else (0, 1.0 if fa == 0 else -1.0)
+            if a not in torques:
+                continue
+            lim = self._f_lim[fa]
+            # one-way axis: aim the cross-track velocity at -s v_bias, the side its pure force brakes
+            s_u = 1.0 if self._f_hi[u] > 0.0 else (-1.0 if self._f_lo[u] > 0.0 else 0.0)
+            fu = f[u] - s_u * (2 * self.pd.g.zeta_pos * self.pd.g.wn_pos * self.v.mass) * self.v_bias
+            theta = np.arctan(fu * float(np.clip(f[fa], -lim, lim)) / (lim * lim))
+            theta = float(np.clip(theta, -self._tilt_max, self._tilt_max))
+            if nf == 3:
+                ref[6:10] = qmul(quat_from_axis_angle(np.eye(3)[a], s * theta), ref[6:10])
+            else:
+                ref[4] = ref[4] + s * theta
+        return ref
 
     def step(self, k: int, t: float, x: np.ndarray) -> np.ndarray:
         # Leg logic: advance (one leg per period) when the current, non-final leg is inside
         # its tolerances; the PD loops then resample at once against the new reference.
         if self.i < len(self.plan.legs) - 1 and self._leg_done(x):
             self.i += 1
-            self.pd.set_reference(self.plan.legs[self.i].x_ref, resample=True)
+            self.ref = self.plan.legs[self.i].x_ref
+            self.pd.set_reference(self.ref, resample=True)
             self.leg_log.append((float(t), self.i, self.plan.legs[self.i].label()))
+        gate = 1.0
+        if self.plan.legs[self.i].kind is LegKind.TRANSLATE:
+            self.ref = self._tilted(k, x)
+            self.pd.set_reference(self.ref)
+            ae = errors(self.v.dof, x, self.ref)[1]
+            gate = min(1.0, self.gate_deg / ae) if ae > 0.0 else 1.0
         w = self.pd.wrench(k, t, x)
-        w = np.where(self.plan.wrench_rows, w, 0.0)  # only the available pure-wrench axes
         nf = self._f_lim.size
-        w[:nf] = np.clip(w[:nf], -self._f_lim, self._f_lim)  # keep attitude authority (see class doc)
+        # forces: the pure-force directions only, clipped to keep attitude authority (class doc); an
+        # axis with a pure force one way only only brakes (velocity term; it could push the body
+        # toward the goal but never stop it there)
+        g, v = self.pd.g, self.v
+        R = dcm(x[6:10]) if nf == 3 else rot2(x[4]).T
+        brake = -(2 * g.zeta_pos * g.wn_pos * v.mass) * (R @ (x[nf:2 * nf] - self.ref[nf:2 * nf]))
+        # while a rotation leg turns the body (attitude error above its tolerance) the position loop
+        # only brakes too: a push along a turning body axis would leave a velocity along axes that
+        # may have no pure force to stop it; the position is corrected once the attitude has settled
+        turning = (self.plan.legs[self.i].kind is LegKind.ROTATE
+                   and errors(v.dof, x, self.ref)[1] > self.tol.attitude_deg)
+        w[:nf] = np.where(self.plan.wrench_rows[:nf] & (not turning), w[:nf], brake)
+        w[:nf] = np.clip(w[:nf], -self._f_lo, self._f_hi) * gate
+        # torques: an axis without a pure torque both ways only brakes its rate (the damping term),
+        # through the weighted allocator as far as the thrusters allow
+        J, nx = np.asarray(v.inertia, float), x.size
+        w_rate = x[nx - J.size:] - self.ref[nx - J.size:]
+        w[nf:] = np.where(self._tq_pd, w[nf:], -(2 * g.zeta_att * g.wn_att) * J * w_rate)
         return self.pd.allocate(w)
 
     def summary_extra(self) -> dict:

@@ -31,7 +31,10 @@ struct gnc_consts {
     double leg_rate_deg_s;
     double leg_position_m;
     double leg_speed_m_s;
-    double force_fraction;      /**< PiecewiseController default */
+    double force_fraction;      /**< PiecewiseController defaults: force clip [-] */
+    double tilt_max_deg;        /**< translation thrust-vector tilt limit [deg] */
+    double gate_deg;            /**< translation force gate on the attitude error [deg] */
+    double v_bias_m_s;          /**< one-way cross-track velocity aim [m/s] */
 };
 extern const struct gnc_consts tfr_gnc;
 

@@ -42,6 +42,8 @@ double pd_pymod(double a, double b);
 void pd_init(struct pd *p, const struct tfr_vehicle *v, const struct pd_gains *g, const double *x_ref);
 /** New reference; resample makes both loops recompute at the next call. */
 void pd_set_reference(struct pd *p, const double *x_ref, bool resample);
+/** The position loop's held inertial force [N] for period k (resampled on its own rate). */
+const double *pd_sample_force(struct pd *p, int64_t k, const double *x);
 /** Body wrench w[6 or 3] = [f_body; tau] for period k at state x; returns its length (6 or 3). */
 int pd_wrench(struct pd *p, int64_t k, const double *x, double *w);
 

@@ -7,9 +7,11 @@
  * wrench along it both ways (cone test with bls.h). The plan needs two torque axes and one force axis
  * (3DOF: one and one); the angles (alpha, beta) solve R_a1(alpha) R_a2(beta) e_f = C0 d over every
  * ordered torque pair, force axis, sign and root, smallest |alpha| + |beta| first. Each leg is tracked
- * by the PD laws (pd.h) with the active-set allocator (W = I), the wrench restricted to the available
- * axes and each body force clipped to force_fraction of that axis's pure-force capacity. A non-final leg
- * ends (one per period) when its errors are inside the LegTolerances (tfr_gnc). Pure, fixed memory.
+ * by the PD laws (pd.h) with the active-set allocator (thesis 6.1.2 weights), every torque commanded,
+ * the body forces restricted to their pure-force directions (a one-way axis only brakes) and clipped to
+ * force_fraction of the capacity; the translation leg tilts its attitude reference toward the position
+ * loop's force (thrust vectoring) and gates the force on the attitude error. A non-final leg ends (one
+ * per period) when its errors are inside the LegTolerances (tfr_gnc). Pure, fixed memory.
  */
 #ifndef TFR_PIECEWISE_H
 #define TFR_PIECEWISE_H
@@ -48,7 +50,10 @@ struct pw_plan {
 struct piecewise {
     const struct tfr_vehicle *v;
     struct pw_plan plan;
-    double f_lim[3];               /**< [N] per body force axis */
+    double f_lim[3];               /**< [N] per bidirectional body force axis (0 otherwise) */
+    double f_hi[3], f_lo[3];       /**< [N] allowed +f / -f per body force axis (pure-force capacity) */
+    double ref[TFR_STATE_MAX];     /**< the current leg's reference (translation: tilted) */
+    bool tq_pd[3];                 /**< torque rows driven by the full PD (else: rate brake only) */
     struct pd pd;
     struct alloc alloc;
     int leg;                       /**< current leg index */
@@ -59,6 +64,8 @@ struct piecewise {
 void pw_capability(const struct tfr_vehicle *v, uint16_t mask, struct pw_capability *cap);
 /** Largest pure body force [N] along +axis and -axis (the smaller), by 40 bisection steps. */
 double pw_pure_force_capacity(const struct tfr_vehicle *v, uint16_t mask, int axis);
+/** Largest pure body force [N] along +axis (*pos) and along -axis (*neg), 0 where none. */
+void pw_pure_force_capacities(const struct tfr_vehicle *v, uint16_t mask, int axis, double *pos, double *neg);
 /**
  * Plan from rest state x0 to rest state x_goal. -TFR_EINVAL if the mask leaves too few axes (not
  * plannable) or (6DOF) the goal attitude differs from the start attitude; -TFR_ERANGE on a non-finite state.

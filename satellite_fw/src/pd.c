@@ -72,13 +72,19 @@ static void torque(const struct pd *p, const double *x, double *tau)
     }
 }
 
-int pd_wrench(struct pd *p, int64_t k, const double *x, double *w)
+const double *pd_sample_force(struct pd *p, int64_t k, const double *x)
 {
-    const struct tfr_vehicle *v = p->v;
     if (!p->have_f || k % p->n_pos == 0) {
         force_inertial(p, x, p->f_inertial);
         p->have_f = true;
     }
+    return p->f_inertial;
+}
+
+int pd_wrench(struct pd *p, int64_t k, const double *x, double *w)
+{
+    const struct tfr_vehicle *v = p->v;
+    pd_sample_force(p, k, x);
     if (!p->have_tau || k % p->n_att == 0) {
         torque(p, x, p->tau);
         p->have_tau = true;

@@ -81,11 +81,11 @@ void pw_capability(const struct tfr_vehicle *v, uint16_t mask, struct pw_capabil
     }
 }
 
-double pw_pure_force_capacity(const struct tfr_vehicle *v, uint16_t mask, int axis)
+void pw_pure_force_capacities(const struct tfr_vehicle *v, uint16_t mask, int axis, double *pos, double *neg)
 {
     struct alloc a;
     alloc_init(&a, v, ALLOC_ACTIVE_SET, mask, NULL);
-    double hi_sum = 0.0, cap = INFINITY;
+    double hi_sum = 0.0, caps[2];
     for (int i = 0; i < a.n; i++) hi_sum += a.hi[i];
     for (int sg = 0; sg < 2; sg++) {
         double lo_s = 0.0, hi_s = hi_sum;
@@ -97,9 +97,17 @@ double pw_pure_force_capacity(const struct tfr_vehicle *v, uint16_t mask, int ax
             else
                 hi_s = mid;
         }
-        if (lo_s < cap) cap = lo_s;
+        caps[sg] = lo_s;
     }
-    return cap;
+    *pos = caps[0];
+    *neg = caps[1];
+}
+
+double pw_pure_force_capacity(const struct tfr_vehicle *v, uint16_t mask, int axis)
+{
+    double pos, neg;
+    pw_pure_force_capacities(v, mask, axis, &pos, &neg);
+    return pos < neg ? pos : neg;
 }
 
 /*
@@ -273,49 +281,142 @@ int piecewise_init(struct piecewise *pw, const struct tfr_vehicle *v, uint16_t m
     pw->v = v;
     int rc = pw_plan(v, mask, x0, x_goal, &pw->plan);
     if (rc != 0) return rc;
-    for (int i = 0; i < v->n_axes; i++)
-        pw->f_lim[i] = pw->plan.rows[i] ? tfr_gnc.force_fraction * pw_pure_force_capacity(v, mask, i) : 0.0;
+    for (int i = 0; i < v->n_axes; i++) {
+        double pos, neg;
+        pw_pure_force_capacities(v, mask, i, &pos, &neg);
+        pw->f_hi[i] = tfr_gnc.force_fraction * pos;
+        pw->f_lo[i] = tfr_gnc.force_fraction * neg;
+        pw->f_lim[i] = pw->plan.rows[i] ? (pw->f_hi[i] < pw->f_lo[i] ? pw->f_hi[i] : pw->f_lo[i]) : 0.0;
+    }
     pd_init(&pw->pd, v, NULL, pw->plan.legs[0].x_ref);
-    alloc_init(&pw->alloc, v, ALLOC_ACTIVE_SET, mask, NULL);
+    alloc_init(&pw->alloc, v, ALLOC_ACTIVE_SET, mask, v->tuned_weights);
+    /* torque rows the PD drives in full: some working thruster gives each sign (purely or not) */
+    int nt = v->dof == 6 ? 3 : 1;
+    for (int i = 0; i < nt; i++) {
+        bool pos = false, neg = false;
+        for (int j = 0; j < pw->alloc.n; j++) {
+            if (mask >> j & 1u) continue;
+            double b = pw->alloc.Bt[v->n_axes + i][j];
+            pos |= b > 0.0;
+            neg |= b < 0.0;
+        }
+        pw->tq_pd[i] = pos && neg;
+    }
+    memcpy(pw->ref, pw->plan.legs[0].x_ref, sizeof pw->ref);
     pw->leg = 0;
     return 0;
 }
 
-/* The current non-final leg is done when its errors are inside the leg tolerances. */
+/* Errors of x to the reference r: position [m], speed [m/s], rate [deg/s], attitude [deg] (goal.errors). */
+static void leg_errors(const struct tfr_vehicle *v, const double *x, const double *r, double *pe, double *sp,
+                       double *rt, double *ae)
+{
+    int n = v->n_axes;
+    double p2 = 0.0, s2 = 0.0;
+    for (int i = 0; i < n; i++) {
+        p2 += (x[i] - r[i]) * (x[i] - r[i]);
+        s2 += (x[n + i] - r[n + i]) * (x[n + i] - r[n + i]);
+    }
+    *pe = sqrt(p2);
+    *sp = sqrt(s2);
+    *rt = (v->dof == 6 ? norm3(&x[10]) : fabs(x[5])) * DEG;
+    *ae = attitude_error_deg(v, x, r);
+}
+
+/* The current non-final leg is done when its errors to the leg's (tilted) reference are inside the tolerances. */
 static bool leg_done(const struct piecewise *pw, const double *x)
 {
-    const struct tfr_vehicle *v = pw->v;
     const struct pw_leg *leg = &pw->plan.legs[pw->leg];
-    const double *r = leg->x_ref;
-    int n = v->n_axes;
-    double pe = 0.0, sp = 0.0, rt;
-    for (int i = 0; i < n; i++) {
-        pe += (x[i] - r[i]) * (x[i] - r[i]);
-        sp += (x[n + i] - r[n + i]) * (x[n + i] - r[n + i]);
-    }
-    pe = sqrt(pe);
-    sp = sqrt(sp);
-    rt = (v->dof == 6 ? norm3(&x[10]) : fabs(x[5])) * DEG;
-    double ae = attitude_error_deg(v, x, r);
+    double pe, sp, rt, ae;
+    leg_errors(pw->v, x, pw->ref, &pe, &sp, &rt, &ae);
     bool att_ok = ae <= tfr_gnc.leg_attitude_deg && rt <= tfr_gnc.leg_rate_deg_s;
     if (leg->kind == PW_ROTATE) return att_ok;
     return pe <= tfr_gnc.leg_position_m && sp <= tfr_gnc.leg_speed_m_s && att_ok;
 }
 
+static double clampd(double x, double lo, double hi) { return x < lo ? lo : (x > hi ? hi : x); }
+
+/*
+ * Translation leg: pw->ref = the leg reference tilted so that the force axis e_f points along the
+ * position loop's inertial force f (piecewise.py, PiecewiseController): for each body force axis u
+ * with no pure force both ways, rotate about e_f x e_u = s e_a (if a is an available torque axis) by
+ * theta = atan(f_u' sat(f_f) / f_lim^2), |theta| <= tilt_max, f in the reference's body frame,
+ * f_u' = f_u - s_u kd v_bias on a one-way axis (s_u: the direction its pure force pushes).
+ */
+static void tilt_reference(struct piecewise *pw, int64_t k, const double *x)
+{
+    const struct tfr_vehicle *v = pw->v;
+    const struct pw_leg *leg = &pw->plan.legs[pw->leg];
+    int nf = v->n_axes, fa = pw->plan.force_axis;
+    memcpy(pw->ref, leg->x_ref, sizeof pw->ref);
+    const double *f_in = pd_sample_force(&pw->pd, k, x);
+    double R[3][3], f[3] = {0};
+    vehicle_body_to_inertial(v, nf == 3 ? &leg->x_ref[6] : &leg->x_ref[4], R);
+    for (int i = 0; i < nf; i++)
+        for (int j = 0; j < nf; j++) f[i] += R[j][i] * f_in[j]; /* C = R^T */
+    const struct pd_gains *g = &pw->pd.g;
+    double kd = 2 * g->zeta_pos * g->wn_pos * v->mass_kg, tmax = tfr_gnc.tilt_max_deg / DEG;
+    for (int u = 0; u < nf; u++) {
+        if (pw->plan.rows[u]) continue;
+        int a = nf == 3 ? 3 - fa - u : 0;
+        double s = nf == 3 ? (((u - fa) % 3 + 3) % 3 == 1 ? 1.0 : -1.0) : (fa == 0 ? 1.0 : -1.0);
+        bool avail = false;
+        for (int j = 0; j < pw->plan.cap.n_torque; j++) avail |= pw->plan.cap.torque_axes[j] == a;
+        if (!avail) continue;
+        double lim = pw->f_lim[fa];
+        double s_u = pw->f_hi[u] > 0.0 ? 1.0 : (pw->f_lo[u] > 0.0 ? -1.0 : 0.0);
+        double fu = f[u] - s_u * kd * tfr_gnc.v_bias_m_s;
+        double theta = clampd(atan(fu * clampd(f[fa], -lim, lim) / (lim * lim)), -tmax, tmax);
+        if (nf == 3) {
+            double qa[4];
+            quat_axis(a, s * theta, qa);
+            qmul(qa, &pw->ref[6], &pw->ref[6]);
+        } else {
+            pw->ref[4] = pw->ref[4] + s * theta;
+        }
+    }
+}
+
 int piecewise_step(struct piecewise *pw, int64_t k, double t, const double *x, double *f)
 {
+    const struct tfr_vehicle *v = pw->v;
     /* Leg logic: advance one leg per period; the PD loops resample against the new reference. */
     if (pw->leg < pw->plan.n_legs - 1 && leg_done(pw, x)) {
         pw->leg++;
-        pd_set_reference(&pw->pd, pw->plan.legs[pw->leg].x_ref, true);
+        memcpy(pw->ref, pw->plan.legs[pw->leg].x_ref, sizeof pw->ref);
+        pd_set_reference(&pw->pd, pw->ref, true);
         pw->leg_start_s[pw->leg] = t;
     }
+    double gate = 1.0;
+    if (pw->plan.legs[pw->leg].kind == PW_TRANSLATE) {
+        tilt_reference(pw, k, x);
+        pd_set_reference(&pw->pd, pw->ref, false);
+        double ae = attitude_error_deg(v, x, pw->ref);
+        if (ae > 0.0) gate = tfr_gnc.gate_deg / ae < 1.0 ? tfr_gnc.gate_deg / ae : 1.0;
+    }
     double w[PD_MAX_WRENCH];
-    int nw = pd_wrench(&pw->pd, k, x, w);
-    for (int r = 0; r < nw; r++)
-        if (!pw->plan.rows[r]) w[r] = 0.0; /* only the available pure-wrench axes */
-    for (int i = 0; i < pw->v->n_axes; i++) /* keep attitude authority */
-        w[i] = w[i] < -pw->f_lim[i] ? -pw->f_lim[i] : (w[i] > pw->f_lim[i] ? pw->f_lim[i] : w[i]);
+    pd_wrench(&pw->pd, k, x, w);
+    /* forces: pure-force directions only; a one-way axis only brakes (velocity term) */
+    int nf = v->n_axes;
+    const struct pd_gains *g = &pw->pd.g;
+    double kd = 2 * g->zeta_pos * g->wn_pos * v->mass_kg, R[3][3], dv[3] = {0};
+    vehicle_body_to_inertial(v, nf == 3 ? &x[6] : &x[4], R);
+    for (int i = 0; i < nf; i++) dv[i] = x[nf + i] - pw->ref[nf + i];
+    /* while a rotation leg turns the body (attitude error above tolerance) the position loop only brakes */
+    bool turning = pw->plan.legs[pw->leg].kind == PW_ROTATE && attitude_error_deg(v, x, pw->ref) > tfr_gnc.leg_attitude_deg;
+    for (int i = 0; i < nf; i++) {
+        if (!pw->plan.rows[i] || turning) {
+            double vb = 0.0;
+            for (int j = 0; j < nf; j++) vb += R[j][i] * dv[j];
+            w[i] = -kd * vb;
+        }
+        w[i] = clampd(w[i], -pw->f_lo[i], pw->f_hi[i]) * gate;
+    }
+    /* torques: an axis without a pure torque both ways only brakes its rate (damping term) */
+    int nt = v->dof == 6 ? 3 : 1, r0 = v->state_len - nt;
+    for (int i = 0; i < nt; i++)
+        if (!pw->tq_pd[i])
+            w[nf + i] = -(2 * g->zeta_att * g->wn_att) * v->inertia_kg_m2[i] * (x[r0 + i] - pw->ref[r0 + i]);
     return alloc_solve(&pw->alloc, w, f);
 }
 
