@@ -75,13 +75,15 @@ class FDIConfig:
     P(LLR > 20) <= Phi(-sqrt(40)) ~ 1e-10 per hypothesis and period).
     sigma_gyro : gyro white noise per sample [rad/s]. n_gyro : gyro samples per period.
     impulse_sigma : relative 1-sigma of a commanded rate impulse (thrust scale, direction,
-    inertia of the vehicle's [truth] class). rate_limit : above this body rate [rad/s] (a rotation
+    inertia of the vehicle's [truth] class). inertia_sigma : relative per-axis inertia error bound
+    for the gyroscopic term (3 sigma of the [truth] class). rate_limit : above this body rate [rad/s] (a rotation
     of more than ~0.5 rad per period, e.g. a vehicle spun up by a stuck-on valve) the one-period
     gyroscopic prediction is not trusted: the FDI holds (no test, no new isolation)."""
 
     sigma_gyro: float
     n_gyro: int
     impulse_sigma: float
+    inertia_sigma: float = 0.0
     W: int = 3
     W_iso: int = 8
     p_false: float = 1e-9
@@ -96,7 +98,7 @@ def fdi_config(v: Vehicle, **kw) -> FDIConfig:
     st = float(np.sqrt(t.thrust_scale_sigma ** 2 + np.radians(t.direction_error_deg) ** 2
                        + t.inertia_scale_sigma ** 2))
     return FDIConfig(sigma_gyro=np.radians(max(s.rate_deg_s, 1e-3)), n_gyro=int(s.gyro_samples_per_period),
-                     impulse_sigma=max(st, 0.01), **kw)
+                     impulse_sigma=max(st, 0.01), inertia_sigma=3.0 * max(t.inertia_scale_sigma, 0.01), **kw)
 
 
 @dataclass
@@ -172,7 +174,12 @@ class FDI:
             wm = prev[1] + pred / 2
             gyro = np.cross(wm, J * wm) / J * T
             pred = pred - gyro
-            S = S + np.diag((c.impulse_sigma * gyro) ** 2 + (0.5 * np.cross(pred, J * pred) / J * T) ** 2)
+            # the vehicle's inertia error (constant over a run, so a bound, not noise that averages out):
+            # d/dJ of (J_k - J_j) w_j w_k / J_i T gives var_i = (s_J T w_j w_k / J_i)^2 (J_j^2 + J_k^2)
+            wjk = wm[[1, 2, 0]] * wm[[2, 0, 1]]
+            jj = J[[1, 2, 0]] ** 2 + J[[2, 0, 1]] ** 2
+            S = S + np.diag((c.impulse_sigma * gyro) ** 2 + (0.5 * np.cross(pred, J * pred) / J * T) ** 2
+                            + (c.inertia_sigma * T * wjk / J) ** 2 * jj)
         r = (w - prev[1]) - pred
         self.r_last = r
         if max(np.linalg.norm(w), np.linalg.norm(prev[1])) > c.rate_limit:

@@ -23,6 +23,7 @@ struct tfr_fdi_consts {
     double sigma_gyro;           /**< gyro white noise per sample [rad/s] */
     int n_gyro;                  /**< gyro samples per period */
     double impulse_sigma;        /**< relative 1-sigma of a commanded rate impulse */
+    double inertia_sigma;        /**< relative per-axis inertia error bound (gyroscopic term) */
     int W, W_iso;                /**< detection / isolation windows [periods] */
     double threshold;            /**< chi2_{1-p}(W m): detection threshold */
     double llr, llr_quiet;       /**< isolation margins after an alarm / without one [nats] */

@@ -213,9 +213,13 @@ int fdi_update(struct fdi *f, double t, const double *on_times, uint16_t mask, c
         }
         for (int j = 0; j < 3; j++) Jp[j] = J[j] * pred[j];
         cross(pred, Jp, cp);
+        /* the inertia error bound s_J through (J_k - J_j) w_j w_k / J_i T:
+         * var_i = (s_J T w_j w_k / J_i)^2 (J_j^2 + J_k^2) */
         for (int j = 0; j < 3; j++) {
+            int a = (j + 1) % 3, b = (j + 2) % 3;
             double e1 = c->impulse_sigma * gyro[j], e2 = 0.5 * cp[j] / J[j] * T;
-            S[j][j] = S[j][j] + (e1 * e1 + e2 * e2);
+            double e3 = c->inertia_sigma * T * (wm[a] * wm[b]) / J[j];
+            S[j][j] = S[j][j] + (e1 * e1 + e2 * e2 + e3 * e3 * (J[a] * J[a] + J[b] * J[b]));
         }
     }
     for (int j = 0; j < m; j++) p.r[j] = (w[j] - pw[j]) - pred[j];
