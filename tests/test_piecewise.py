@@ -84,3 +84,36 @@ def test_3dof_plan_rotate_translate_rotate():
     v3 = load_vehicle("3dof")
     with pytest.raises(ValueError, match="needs one torque and one body force"):
         plan_piecewise(v3, v3.mask([5]), *maneuver(3))
+
+
+def test_hold_point_sits_on_the_side_the_one_way_axis_brakes():
+    """Thruster 9 failed: along body y only +y has a pure force (thrusters 3 + 4, Table 6.1), so the
+    hold point is the goal moved by hold_offset_m toward -y (at the goal attitude body = inertial);
+    with no failure every axis is bidirectional and the hold point is the goal."""
+    from satellite_fw.gnc.piecewise import PiecewiseController
+
+    x0, goal = maneuver(6)
+    pc = PiecewiseController(V6, V6.mask([9]), x0, goal)
+    assert pc._f_hi[1] > 0.0 and pc._f_lo[1] == 0.0
+    np.testing.assert_allclose(pc.plan.legs[-1].x_ref[0:3], goal[0:3] + [0.0, -0.02, 0.0], atol=1e-12)
+    np.testing.assert_array_equal(PiecewiseController(V6, V6.mask([]), x0, goal).plan.legs[-1].x_ref, goal)
+
+
+def test_torque_rows_from_the_thruster_geometry():
+    """Thruster 9 (-y force, -z torque) failed: +z is pure (3 + 10), -z only with a force (4), so z is
+    driven in full; with 4 and 9 failed no thruster gives -z torque and z only brakes its rate."""
+    from satellite_fw.gnc.piecewise import PiecewiseController
+
+    x0, goal = maneuver(6)
+    pc = PiecewiseController(V6, V6.mask([9]), x0, goal)
+    assert list(pc._tq_pd) == [True, True, True] and pc._t_hi[2] > 0.0 and pc._t_lo[2] == 0.0
+    assert list(PiecewiseController(V6, V6.mask([4, 9]), x0, goal)._tq_pd) == [True, True, False]
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_truth_errors_no_leg_left_unfinished(seed):
+    """With the truth model's thrust, direction and inertia errors (no noise) the tracker gets through
+    every leg to the final hold (before: it stalled in the first rotations or in the translation)."""
+    r = run_sim(SimOptions(controller="piecewise", failed=(9,), truth_errors=True, seed=seed, duration_s=150.0))
+    assert r.summary["plan"]["legs_completed"] == len(r.summary["plan"]["legs"]) - 1
+    assert np.all(r.U[:, 8] == 0.0)

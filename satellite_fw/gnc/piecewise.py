@@ -309,35 +309,58 @@ class PiecewiseController:
 
     def __init__(self, vehicle, mask, x0, x_goal, gains: PDGains | None = None,
                  tol: LegTolerances | None = None, force_fraction: float = 0.8, tilt_max_deg: float = 10.0,
-                 gate_deg: float = 1.0, v_bias_m_s: float = 0.0005):
+                 gate_deg: float = 1.0, v_bias_m_s: float = 0.0005,
+                 hold_offset_m: float = 0.02, hold_deadband_deg: float = 1.0,
+                 v_cruise_m_s: float = 0.04):
         if not 0.0 < force_fraction <= 1.0:
             raise ValueError(f"force_fraction must be in (0, 1], got {force_fraction}")
         self.v = vehicle
-        self.plan = plan_piecewise(vehicle, mask, x0, x_goal)
-        self.tol = tol or LegTolerances()
         nf = 3 if vehicle.dof == 6 else 2
         self._nf = nf
         caps = np.array([pure_force_capacities(vehicle, mask, i) for i in range(nf)])
         # per axis [N]: +f_hi / -f_lo allowed; a one-way axis (pure force in one direction only)
         # is used that way, the other direction is 0; f_lim: the bidirectional axes' clip
         self._f_hi, self._f_lo = force_fraction * caps[:, 0], force_fraction * caps[:, 1]
+        self.plan = plan_piecewise(vehicle, mask, x0, self._hold_point(x_goal, hold_offset_m))
+        self.tol = tol or LegTolerances()
         self._f_lim = np.where(self.plan.wrench_rows[:nf], np.minimum(self._f_hi, self._f_lo), 0.0)
         self._tilt_max = np.radians(tilt_max_deg)
         # torque rows the PD drives in full: some working thruster gives each sign (purely or not)
         B = vehicle.B_thrusters()[nf:, ~np.asarray(mask, bool)]
         self._tq_pd = np.any(B > 0.0, axis=1) & np.any(B < 0.0, axis=1)
-        self.gate_deg, self.v_bias = gate_deg, v_bias_m_s
+        tcaps = np.array([pure_force_capacities(vehicle, mask, nf + i) for i in range(B.shape[0])])
+        self._t_hi, self._t_lo = tcaps[:, 0], tcaps[:, 1]  # pure torque capacity per sign [N m]
+        self.gate_deg, self.v_bias, self.hold_deadband_deg = gate_deg, v_bias_m_s, hold_deadband_deg
+        self.v_cruise = v_cruise_m_s
         self.pd = PDController(vehicle, ActiveSetAllocator(vehicle, mask, weights=tuned_weights(vehicle)),
                                self.plan.legs[0].x_ref, gains, name="piecewise")
         self.i = 0
         self.ref = self.plan.legs[0].x_ref  # the current leg's (for translation: tilted) reference
         self.leg_log: list[tuple[float, int, str]] = [(0.0, 0, self.plan.legs[0].label())]
 
+    def _hold_point(self, x_goal, offset: float) -> np.ndarray:
+        """The goal moved by ``offset`` [m] against each one-way force axis of the goal attitude (a
+        pure force along s e_u only brakes motion along -s e_u: resting on that side, a drift the
+        thrusters cannot stop has the whole band to cross, and one they can stop is braked)."""
+        x = np.array(x_goal, float)
+        nf = self._nf
+        s_one = np.where(self._f_hi > 0.0, 1.0, np.where(self._f_lo > 0.0, -1.0, 0.0))
+        d_body = np.where((self._f_hi > 0.0) & (self._f_lo > 0.0), 0.0, -s_one * offset)
+        R = dcm(x[6:10]).T if nf == 3 else rot2(x[4])  # body -> inertial at the goal attitude
+        x[0:nf] = x[0:nf] + R @ d_body
+        return x
+
     def _leg_done(self, x: np.ndarray) -> bool:
         leg, tol = self.plan.legs[self.i], self.tol
         pe, ae, sp, rt = errors(self.v.dof, x, self.ref)
         if leg.kind is LegKind.ROTATE:
             return ae <= tol.attitude_deg and rt <= tol.rate_deg_s
+        # position: only along the body axes with a force both ways (the leg reference's frame); the
+        # thrust vectoring trims the others only while thrusting, and a leg that waited for them
+        # could wait for ever (the hold point's offset leaves that error the band to use)
+        nf = self._nf
+        C = dcm(self.ref[6:10]) if nf == 3 else rot2(self.ref[4]).T
+        pe = float(np.linalg.norm(np.where(self.plan.wrench_rows[:nf], C @ (x[0:nf] - self.ref[0:nf]), 0.0)))
         return (pe <= tol.position_m and sp <= tol.speed_m_s
                 and ae <= tol.attitude_deg and rt <= tol.rate_deg_s)
 
@@ -345,6 +368,15 @@ class PiecewiseController:
         """The translation leg's reference, tilted toward the position loop's force (class doc)."""
         leg, nf, fa = self.plan.legs[self.i], self._nf, self.plan.force_axis
         ref = leg.x_ref.copy()
+        # carrot: the position reference at most L = (2 zeta / wn) v_cruise ahead, so that the position
+        # loop asks for at most v_cruise and the leg can stop in time even when the gate holds the thrust
+        g = self.pd.g
+        d = ref[0:nf] - x[0:nf]
+        L = 2 * g.zeta_pos / g.wn_pos * self.v_cruise
+        dn = float(np.linalg.norm(d))
+        if dn > L:
+            ref[0:nf] = x[0:nf] + d * (L / dn)
+        self.pd.set_reference(ref)
         f_in = self.pd.sample_force(k, x)
         f = (dcm(ref[6:10]) if nf == 3 else rot2(ref[4]).T) @ f_in  # in the leg reference's body frame
         torques = self.plan.capability.torque_axes
@@ -401,6 +433,15 @@ class PiecewiseController:
         J, nx = np.asarray(v.inertia, float), x.size
         w_rate = x[nx - J.size:] - self.ref[nx - J.size:]
         w[nf:] = np.where(self._tq_pd, w[nf:], -(2 * g.zeta_att * g.wn_att) * J * w_rate)
+        # holding the goal (last leg, attitude settled): a torque of a sign no thruster set gives purely
+        # costs a force the hold may not be able to undo (thruster 9 failed: -z torque comes with +y
+        # force); answer such torques only above the PD torque of a hold_deadband_deg error, by their
+        # excess, so that the estimate's noise does not add up to a drift
+        if self.i == len(self.plan.legs) - 1 and not turning:
+            db = g.wn_att ** 2 * J * np.radians(self.hold_deadband_deg)
+            t = w[nf:]
+            impure = ((t > 0.0) & (self._t_hi <= 0.0)) | ((t < 0.0) & (self._t_lo <= 0.0))
+            w[nf:] = np.where(impure, np.sign(t) * np.maximum(np.abs(t) - db, 0.0), t)
         return self.pd.allocate(w)
 
     def summary_extra(self) -> dict:

@@ -35,6 +35,9 @@ struct gnc_consts {
     double tilt_max_deg;        /**< translation thrust-vector tilt limit [deg] */
     double gate_deg;            /**< translation force gate on the attitude error [deg] */
     double v_bias_m_s;          /**< one-way cross-track velocity aim [m/s] */
+    double hold_offset_m;       /**< hold point offset against one-way force axes [m] */
+    double hold_deadband_deg;   /**< hold dead-band for impure torque signs [deg] */
+    double v_cruise_m_s;        /**< translation carrot speed [m/s] */
 };
 extern const struct gnc_consts tfr_gnc;
 

@@ -54,6 +54,7 @@ struct piecewise {
     double f_hi[3], f_lo[3];       /**< [N] allowed +f / -f per body force axis (pure-force capacity) */
     double ref[TFR_STATE_MAX];     /**< the current leg's reference (translation: tilted) */
     bool tq_pd[3];                 /**< torque rows driven by the full PD (else: rate brake only) */
+    double t_hi[3], t_lo[3];       /**< [N m] pure torque capacity per sign */
     struct pd pd;
     struct alloc alloc;
     int leg;                       /**< current leg index */

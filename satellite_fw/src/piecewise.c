@@ -279,15 +279,32 @@ int piecewise_init(struct piecewise *pw, const struct tfr_vehicle *v, uint16_t m
 {
     memset(pw, 0, sizeof *pw);
     pw->v = v;
-    int rc = pw_plan(v, mask, x0, x_goal, &pw->plan);
-    if (rc != 0) return rc;
-    for (int i = 0; i < v->n_axes; i++) {
+    for (int i = 0; i < v->state_len; i++)
+        if (!isfinite(x_goal[i])) return -TFR_ERANGE;
+    int nf = v->n_axes;
+    for (int i = 0; i < nf; i++) {
         double pos, neg;
         pw_pure_force_capacities(v, mask, i, &pos, &neg);
         pw->f_hi[i] = tfr_gnc.force_fraction * pos;
         pw->f_lo[i] = tfr_gnc.force_fraction * neg;
-        pw->f_lim[i] = pw->plan.rows[i] ? (pw->f_hi[i] < pw->f_lo[i] ? pw->f_hi[i] : pw->f_lo[i]) : 0.0;
     }
+    /* hold point: the goal moved by hold_offset_m against each one-way force axis of the goal attitude */
+    double xh[TFR_STATE_MAX], d_body[3] = {0}, R[3][3];
+    memcpy(xh, x_goal, (size_t)v->state_len * sizeof(double));
+    for (int i = 0; i < nf; i++) {
+        double s_one = pw->f_hi[i] > 0.0 ? 1.0 : (pw->f_lo[i] > 0.0 ? -1.0 : 0.0);
+        d_body[i] = pw->f_hi[i] > 0.0 && pw->f_lo[i] > 0.0 ? 0.0 : -s_one * tfr_gnc.hold_offset_m;
+    }
+    vehicle_body_to_inertial(v, nf == 3 ? &x_goal[6] : &x_goal[4], R);
+    for (int i = 0; i < nf; i++) {
+        double acc = 0.0;
+        for (int j = 0; j < nf; j++) acc += R[i][j] * d_body[j];
+        xh[i] = x_goal[i] + acc;
+    }
+    int rc = pw_plan(v, mask, x0, xh, &pw->plan);
+    if (rc != 0) return rc;
+    for (int i = 0; i < nf; i++)
+        pw->f_lim[i] = pw->plan.rows[i] ? (pw->f_hi[i] < pw->f_lo[i] ? pw->f_hi[i] : pw->f_lo[i]) : 0.0;
     pd_init(&pw->pd, v, NULL, pw->plan.legs[0].x_ref);
     alloc_init(&pw->alloc, v, ALLOC_ACTIVE_SET, mask, v->tuned_weights);
     /* torque rows the PD drives in full: some working thruster gives each sign (purely or not) */
@@ -301,6 +318,7 @@ int piecewise_init(struct piecewise *pw, const struct tfr_vehicle *v, uint16_t m
             neg |= b < 0.0;
         }
         pw->tq_pd[i] = pos && neg;
+        pw_pure_force_capacities(v, mask, v->n_axes + i, &pw->t_hi[i], &pw->t_lo[i]);
     }
     memcpy(pw->ref, pw->plan.legs[0].x_ref, sizeof pw->ref);
     pw->leg = 0;
@@ -327,10 +345,21 @@ static void leg_errors(const struct tfr_vehicle *v, const double *x, const doubl
 static bool leg_done(const struct piecewise *pw, const double *x)
 {
     const struct pw_leg *leg = &pw->plan.legs[pw->leg];
+    const struct tfr_vehicle *v = pw->v;
     double pe, sp, rt, ae;
-    leg_errors(pw->v, x, pw->ref, &pe, &sp, &rt, &ae);
+    leg_errors(v, x, pw->ref, &pe, &sp, &rt, &ae);
     bool att_ok = ae <= tfr_gnc.leg_attitude_deg && rt <= tfr_gnc.leg_rate_deg_s;
     if (leg->kind == PW_ROTATE) return att_ok;
+    /* position: only along the body axes with a force both ways (the leg reference's frame) */
+    int nf = v->n_axes;
+    double R[3][3], p2 = 0.0;
+    vehicle_body_to_inertial(v, nf == 3 ? &pw->ref[6] : &pw->ref[4], R);
+    for (int i = 0; i < nf; i++) {
+        double e = 0.0;
+        for (int j = 0; j < nf; j++) e += R[j][i] * (x[j] - pw->ref[j]);
+        if (pw->plan.rows[i]) p2 += e * e;
+    }
+    pe = sqrt(p2);
     return pe <= tfr_gnc.leg_position_m && sp <= tfr_gnc.leg_speed_m_s && att_ok;
 }
 
@@ -349,6 +378,17 @@ static void tilt_reference(struct piecewise *pw, int64_t k, const double *x)
     const struct pw_leg *leg = &pw->plan.legs[pw->leg];
     int nf = v->n_axes, fa = pw->plan.force_axis;
     memcpy(pw->ref, leg->x_ref, sizeof pw->ref);
+    /* carrot: the position reference at most L = (2 zeta / wn) v_cruise ahead */
+    const struct pd_gains *gp = &pw->pd.g;
+    double d[3] = {0}, dn2 = 0.0, L = 2 * gp->zeta_pos / gp->wn_pos * tfr_gnc.v_cruise_m_s;
+    for (int i = 0; i < nf; i++) {
+        d[i] = pw->ref[i] - x[i];
+        dn2 += d[i] * d[i];
+    }
+    double dn = sqrt(dn2);
+    if (dn > L)
+        for (int i = 0; i < nf; i++) pw->ref[i] = x[i] + d[i] * (L / dn);
+    pd_set_reference(&pw->pd, pw->ref, false);
     const double *f_in = pd_sample_force(&pw->pd, k, x);
     double R[3][3], f[3] = {0};
     vehicle_body_to_inertial(v, nf == 3 ? &leg->x_ref[6] : &leg->x_ref[4], R);
@@ -417,6 +457,13 @@ int piecewise_step(struct piecewise *pw, int64_t k, double t, const double *x, d
     for (int i = 0; i < nt; i++)
         if (!pw->tq_pd[i])
             w[nf + i] = -(2 * g->zeta_att * g->wn_att) * v->inertia_kg_m2[i] * (x[r0 + i] - pw->ref[r0 + i]);
+    /* holding the goal: a torque of a sign no thruster set gives purely, only above the dead-band */
+    if (pw->leg == pw->plan.n_legs - 1 && !turning)
+        for (int i = 0; i < nt; i++) {
+            double db = g->wn_att * g->wn_att * v->inertia_kg_m2[i] * (tfr_gnc.hold_deadband_deg / DEG), t = w[nf + i];
+            bool impure = (t > 0.0 && pw->t_hi[i] <= 0.0) || (t < 0.0 && pw->t_lo[i] <= 0.0);
+            if (impure) w[nf + i] = (t > 0.0 ? 1.0 : -1.0) * (fabs(t) - db > 0.0 ? fabs(t) - db : 0.0);
+        }
     return alloc_solve(&pw->alloc, w, f);
 }
 
