@@ -110,7 +110,11 @@ def _cross(a, b):
     """Cross product over the last axis (broadcasting), without np.cross overhead."""
     a1, a2, a3 = a[..., 0], a[..., 1], a[..., 2]
     b1, b2, b3 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a2 * b3 - a3 * b2, a3 * b1 - a1 * b3, a1 * b2 - a2 * b1], -1)
+    out = np.empty(np.broadcast(a, b).shape)   # filled in place: np.stack's copies cost more here
+    out[..., 0] = a2 * b3 - a3 * b2
+    out[..., 1] = a3 * b1 - a1 * b3
+    out[..., 2] = a1 * b2 - a2 * b1
+    return out
 
 
 _TPLANS: dict = {}
@@ -481,11 +485,12 @@ def weighted_hessian6(aux: dict, lam: np.ndarray) -> np.ndarray:
     Hzz[:, 0:3, 3] = Hzz[:, 3, 0:3] = 2 * Fxmu / mass
     Hzz[:, 3, 3] = 2 * muF / mass
     # qdot node, adjoint kappa: d^2 / dq dw_c = 0.5 Omega_c^T kappa
-    k0, k1, k2, k3 = kb[:, 0], kb[:, 1], kb[:, 2], kb[:, 3]
-    Hqw = 0.5 * np.stack([np.stack([-k3, -k2, k1, k0], -1), np.stack([k2, -k3, -k0, k1], -1),
-                          np.stack([-k1, k0, -k3, k2], -1)], -1)        # (4 ns, 4, 3)
-    Hzz[:, 0:4, 4:7] = Hqw
-    Hzz[:, 4:7, 0:4] = np.swapaxes(Hqw, -1, -2)
+    # Hqw (4 ns, 4, 3), column c = 0.5 Omega_c^T kappa: [-k3, -k2, k1, k0], [k2, -k3, -k0, k1],
+    # [-k1, k0, -k3, k2] (0.5 (-k) = -(0.5 k) exactly), written into Hzz in place
+    k0, k1, k2, k3 = (0.5 * kb[:, i] for i in range(4))
+    for c, col in enumerate(((-k3, -k2, k1, k0), (k2, -k3, -k0, k1), (-k1, k0, -k3, k2))):
+        for i, v in enumerate(col):
+            Hzz[:, i, 4 + c] = Hzz[:, 4 + c, i] = v
     # wdot node, adjoint rho: wdot = J^-1 L u - (c_x w2 w3, c_y w3 w1, c_z w1 w2)
     cx, cy, cz = (J[2] - J[1]) / J[0], (J[0] - J[2]) / J[1], (J[1] - J[0]) / J[2]
     r1, r2, r3 = kb[:, 4], kb[:, 5], kb[:, 6]
