@@ -1,8 +1,8 @@
 """FDI statistics over offline runs (issue 15): detection/isolation, false alarms, FDI vs oracle.
 
     python -m testbed.fdi_stats detection [--seeds 5] [--times 0,10,30] [--jobs 2] [--out F.jsonl]
-    python -m testbed.fdi_stats nominal   [--seeds 30] [--jobs 2]      (300 s flights, no failure)
-    python -m testbed.fdi_stats recovery  [--seeds 3] [--jobs 2]       (singles and doubles, FDI vs oracle)
+    python -m testbed.fdi_stats nominal   [--seeds 30] [--duration 300] [--controllers mpc,pd-mix]
+    python -m testbed.fdi_stats recovery  [--seeds 3] [--duration 300] (singles and doubles, FDI vs oracle)
 
 Every run is `tfr-hil sim` (testbed.sim.run_sim) with sensor noise and truth errors, the satellite's
 Kalman filter (``--estimator kf``) and the MPC unless named; failures not announced unless the
@@ -83,7 +83,7 @@ def detection(a) -> dict:
 
 
 def nominal(a) -> dict:
-    runs = [dict(controller=c, maneuver=m, seed=s, duration_s=300.0, announce=False)
+    runs = [dict(controller=c, maneuver=m, seed=s, duration_s=a.duration, announce=False)
             for c, m, s in itertools.product(a.controllers.split(","), ("representative", "reverse"),
                                              range(a.seeds))]
     recs = _fly(runs, a.jobs, a.out)
@@ -99,7 +99,7 @@ DOUBLES = [(1, 7), (3, 9), (5, 11), (2, 9), (4, 10), (6, 12), (1, 9), (3, 11), (
 
 def recovery(a) -> dict:
     sets = [(t,) for t in range(1, 13)] + DOUBLES
-    runs = [dict(controller=a.controller, failed=fs, failure_time_s=a.failure_time, seed=s, duration_s=300.0,
+    runs = [dict(controller=a.controller, failed=fs, failure_time_s=a.failure_time, seed=s, duration_s=a.duration,
                  announce=arm == "oracle")
             for fs, s, arm in itertools.product(sets, range(a.seeds), ("fdi", "oracle"))]
     recs = _fly(runs, a.jobs, a.out)
@@ -131,6 +131,8 @@ def main(argv: list[str] | None = None) -> int:
     sub.choices["nominal"].add_argument("--controllers", default="mpc,pd-mix")
     sub.choices["recovery"].add_argument("--seeds", type=int, default=3)
     sub.choices["recovery"].add_argument("--failure-time", type=float, default=10.0)
+    for name in ("nominal", "recovery"):
+        sub.choices[name].add_argument("--duration", type=float, default=300.0, help="run length [s sim]")
     a = ap.parse_args(argv)
     if a.jobs < 1 or getattr(a, "seeds", 1) < 1:
         print("fdi_stats: --jobs and --seeds must be >= 1", file=sys.stderr)
