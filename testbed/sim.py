@@ -25,7 +25,7 @@ import numpy as np
 from groundstation.mpc.controller import make_mpc
 from satellite_fw.gnc import registry as baseline
 from satellite_fw.gnc.estimator import Estimator
-from satellite_fw.gnc.fdi import FDI
+from satellite_fw.gnc.fdi import FDI, translation_inputs
 from sim_plant.maneuvers import maneuver
 from sim_plant.plant import Plant, PlantConfig
 from sim_plant.thrusters import ThrusterFailure
@@ -144,7 +144,7 @@ def run_sim(opts: SimOptions, progress: Callable[[int, int], None] | None = None
         kf = fdi_kf
         m = plant.measure()
         x_est = kf.step(None, mask, m.position, m.attitude, m.rate, m.gyro, m.fix)
-        fdi.update(plant.t, None, mask, fdi_kf.rate)
+        fdi.update(plant.t, None, mask, fdi_kf.rate, **translation_inputs(fdi_kf))
     # (with the truth estimator the FDI's filter starts on the first period's measurement: no extra
     # plant.measure(), so the noise stream is the one the runs before the FDI drew)
     first_cmd = {tid: None for tid in opts.failed}  # first commanded firing at/after injection [s]
@@ -181,7 +181,7 @@ def run_sim(opts: SimOptions, progress: Callable[[int, int], None] | None = None
         else:
             first = False
             x_est = kf.step(res.on_times, mask, m.position, m.attitude, m.rate, m.gyro, m.fix)
-        fdi.update(res.t, None if first else res.on_times, mask, fdi_kf.rate)
+        fdi.update(res.t, None if first else res.on_times, mask, fdi_kf.rate, **translation_inputs(fdi_kf))
         if progress:
             progress(k + 1, n)
     wall = time.perf_counter() - wall

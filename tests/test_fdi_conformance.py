@@ -2,7 +2,8 @@
 (satellite_fw/gnc/fdi.py): the same recorded inputs give the same verdicts (alarm edges, health,
 isolation time and onset, exactly) and the same residuals and statistics to 1e-9.
 
-Recorded inputs: the (time, commanded on-times, known mask, estimator rate) sequence the FDI saw in
+Recorded inputs: the (time, commanded on-times, known mask, estimator rate, attitude, position-fix
+innovation) sequence the FDI saw in
 noisy `tfr-hil sim` runs with truth errors (stuck-off and stuck-on failures, 6DOF and 3DOF, and a
 nominal flight), replayed into a fresh Python FDI and a fresh C one (fdi_init / fdi_update through
 ctypes on satellite_fw/build/libtfr_gnc.so). Expected values: the Python reference itself; each
@@ -31,7 +32,7 @@ MAXT, MAXB = 12, 16
 class Period(ctypes.Structure):
     _fields_ = [("t", ctypes.c_double), ("t0", ctypes.c_double), ("r", ctypes.c_double * 3),
                 ("Si", (ctypes.c_double * 3) * 3), ("sig", ((ctypes.c_double * 3) * MAXT) * 2),
-                ("sig_first", ((ctypes.c_double * 3) * MAXT) * 2)]
+                ("sig_first", ((ctypes.c_double * 3) * MAXT) * 2), ("tr", ctypes.c_double * MAXT)]
 
 
 class CFdi(ctypes.Structure):
@@ -40,7 +41,8 @@ class CFdi(ctypes.Structure):
     _fields_ = [("v", ctypes.c_void_p), ("m", ctypes.c_int), ("a", (ctypes.c_double * 3) * MAXT),
                 ("health", ctypes.c_uint8 * MAXT), ("buf", Period * MAXB), ("n_buf", ctypes.c_int),
                 ("have_prev", ctypes.c_bool), ("prev_t", ctypes.c_double), ("prev_w", ctypes.c_double * 3),
-                ("prev_m", ctypes.c_double), ("prev_n", ctypes.c_int), ("alarm", ctypes.c_bool),
+                ("prev_m", ctypes.c_double), ("have_att", ctypes.c_bool),
+                ("prev_att", ctypes.c_double * 4), ("prev_n", ctypes.c_int), ("alarm", ctypes.c_bool),
                 ("n_alarms", ctypes.c_uint32), ("last_alarm_t", ctypes.c_double), ("D", ctypes.c_double),
                 ("r_last", ctypes.c_double * 3), ("iso_t", ctypes.c_double * MAXT),
                 ("iso_onset", ctypes.c_double * MAXT), ("iso_margin", ctypes.c_double * MAXT),
@@ -55,7 +57,7 @@ def lib():
     lib.fdi_sizeof.restype = ctypes.c_ulong
     dp = ctypes.POINTER(ctypes.c_double)
     lib.fdi_init.argtypes = [ctypes.POINTER(CFdi), ctypes.c_void_p]
-    lib.fdi_update.argtypes = [ctypes.POINTER(CFdi), ctypes.c_double, dp, ctypes.c_uint16, dp]
+    lib.fdi_update.argtypes = [ctypes.POINTER(CFdi), ctypes.c_double, dp, ctypes.c_uint16, dp, dp, dp, ctypes.c_double]
     lib.fdi_update.restype = ctypes.c_int
     assert lib.fdi_sizeof() == ctypes.sizeof(CFdi)
     return lib
@@ -66,10 +68,11 @@ def _record(**kw) -> tuple[list, dict]:
     calls = []
 
     class Recording(FDI):
-        def update(self, t, on_times, mask, omega):
+        def update(self, t, on_times, mask, omega, att=None, pos_inn=None, pos_S=math.nan):
             calls.append((t, None if on_times is None else np.array(on_times, float), np.array(mask, bool),
-                          np.array(omega, float).ravel()))
-            super().update(t, on_times, mask, omega)
+                          np.array(omega, float).ravel(), None if att is None else np.array(att, float),
+                          None if pos_inn is None else np.array(pos_inn, float), pos_S))
+            super().update(t, on_times, mask, omega, att=att, pos_inn=pos_inn, pos_S=pos_S)
 
     orig, sim.FDI = sim.FDI, Recording
     try:
@@ -83,6 +86,8 @@ CASES = {
     "6dof-off-9": dict(vehicle="6dof", controller="pd-mix", failed=(9,), failure_time_s=5.0, duration_s=40.0),
     "6dof-on-3": dict(vehicle="6dof", controller="pd-mix", failed=(3,), failure_time_s=5.0,
                       failure_mode="stuck-on", duration_s=20.0),
+    "6dof-on-8-mpc": dict(vehicle="6dof", controller="mpc", failed=(8,), failure_time_s=10.0,
+                          failure_mode="stuck-on", duration_s=13.0, estimator="kf", seed=4),
     "3dof-off-5": dict(vehicle="3dof", controller="pd-mix", failed=(5,), failure_time_s=5.0, duration_s=40.0),
     "3dof-on-2": dict(vehicle="3dof", controller="pd-mix", failed=(2,), failure_time_s=5.0,
                       failure_mode="stuck-on", duration_s=20.0),
@@ -99,11 +104,15 @@ def test_c_fdi_replays_the_python_verdicts(lib, case):
     c = CFdi()
     lib.fdi_init(ctypes.byref(c), lib.vehicle_find(kw["vehicle"].encode()))
     dp = ctypes.POINTER(ctypes.c_double)
-    for t, on, mask, w in calls:
-        py.update(t, on, mask, w)
+    def ptr(a):
+        return None if a is None else np.ascontiguousarray(a, float).ctypes.data_as(dp)
+
+    fresh = 0
+    for t, on, mask, w, att, inn, S in calls:
+        py.update(t, on, mask, w, att=att, pos_inn=inn, pos_S=S)
+        fresh += inn is not None
         bits = int(sum(1 << i for i in np.flatnonzero(mask)))
-        on_c = None if on is None else np.ascontiguousarray(on, float).ctypes.data_as(dp)
-        got = lib.fdi_update(ctypes.byref(c), t, on_c, bits, np.ascontiguousarray(w).ctypes.data_as(dp))
+        got = lib.fdi_update(ctypes.byref(c), t, ptr(on), bits, ptr(w), ptr(att), ptr(inn), S)
         assert [HEALTH[h] for h in c.health[:v.n_thrusters]] == list(py.health), t
         assert bool(c.alarm) == py.alarm and c.n_alarms == len(py.alarms) and c.held == py.held, t
         assert (math.isnan(c.D) and math.isnan(py.D)) or c.D == pytest.approx(py.D, rel=1e-9, abs=1e-12), t
@@ -113,6 +122,7 @@ def test_c_fdi_replays_the_python_verdicts(lib, case):
             assert got == iso.thruster and c.iso_t[got - 1] == iso.t and c.iso_onset[got - 1] == iso.onset_s
             assert c.iso_margin[got - 1] == pytest.approx(iso.margin, rel=1e-9)
     assert c.n_iso == len(py.isolations)
+    assert fresh > len(calls) // 2  # the translation channel had its inputs in most periods
     if kw.get("failed"):  # the isolation path was exercised: the injected thruster, in its mode
         (ev,) = summary["fdi"]["events"]
         assert ev["isolated_as"] == kw.get("failure_mode", "stuck-off")

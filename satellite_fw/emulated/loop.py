@@ -51,7 +51,7 @@ from protocol.messages import (
 from satellite_fw.emulated.commands import Commands
 from satellite_fw.emulated.schedule import ScheduleBuffer, bits_mask, mask_bits, wire_vehicle
 from satellite_fw.gnc.estimator import Estimator
-from satellite_fw.gnc.fdi import FDI
+from satellite_fw.gnc.fdi import FDI, translation_inputs
 from satellite_fw.gnc.safe_mode import SafeKind, SafeMode
 from sim_plant.vehicle import Vehicle
 
@@ -189,7 +189,7 @@ class SatelliteLoop:
         """3b. FDI on this period's estimate; a stuck-off isolation joins the detected mask (as the
         plant's fault bits do) and asks the ground for a schedule at once."""
         n_iso, n_alarms = len(self.fdi.isolations), len(self.fdi.alarms)
-        self.fdi.update(t, self.last_on, self.failed, self.est.rate)
+        self.fdi.update(t, self.last_on, self.failed, self.est.rate, **translation_inputs(self.est))
         if len(self.fdi.alarms) > n_alarms:
             events.append({"type": "fdi-alarm"})
         for iso in self.fdi.isolations[n_iso:]:

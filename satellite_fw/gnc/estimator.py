@@ -174,6 +174,7 @@ class Estimator:
         self.att_kf = cls(c.sigma_gyro, c.bias_walk, c.sigma_att, c.bias0_sigma)
         self.rate = np.zeros(3 if vehicle.dof == 6 else 1)
         self.samples = 0
+        self.pos_fresh = False  # this step's fix updated the translation filter (kf.last_innovation is new)
         self.compiled = True  # the MEKF's compiled propagation (False: the numpy steps; same bits)
 
     @property
@@ -224,6 +225,7 @@ class Estimator:
             if fix:
                 self.kf.update(pos)
                 a.update(q_m if six else q_m[0])
+        self.pos_fresh = bool(fix) and self.kf.last_innovation is not None and self.samples > 0
         # rate: coast samples (after the last valve closed) minus the bias estimate
         n = g.shape[0]
         t_last = 0.0 if on_times_prev is None else float(np.max(np.where(failed, 0.0, on_times_prev), initial=0.0))

@@ -27,8 +27,14 @@ i, mode, onset o) changes the predicted rate change of periods j >= o by a signa
 log-likelihood over the isolation window L_h = -1/2 sum_j (r_j - s_j)^T S_j^-1 (r_j - s_j);
 "nominal" is s = 0. After an alarm, the best (i, mode) maximised over the onset is declared
 when it beats nominal and every other (thruster, mode) by a log-likelihood ratio lambda.
-Rate residuals only (the velocity channel is left for later): two thrusters fired together
-in every informative period stay ambiguous and nothing is declared.
+Translation, for stuck-on only (thrusters with the same torque, e.g. 6DOF 1 and 8, give the same
+rate signature): at the onset period the position fix's innovation nu (translation filter, variance
+S_r per axis) is compared with what an open valve adds to the filter's prediction,
+    s_i = F/m R d_i (T^2/2 - tau_i (T - tau_i/2))        (R: attitude at the period start),
+adding nu^T s_i / S_r - |s_i|^2 / (2 S_r) to that hypothesis's log-likelihood at that onset; and
+a stuck-on hypothesis's rate covariance includes its own thrust uncertainty, S + s_t^2 s s^T.
+Otherwise rate residuals only: two thrusters fired together in every informative period stay
+ambiguous and nothing is declared.
 """
 
 from __future__ import annotations
@@ -38,6 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim_plant.dynamics import body_to_inertial
 from sim_plant.vehicle import Vehicle
 
 HEALTH = ("nominal", "stuck-off", "stuck-on")
@@ -101,6 +108,14 @@ def fdi_config(v: Vehicle, **kw) -> FDIConfig:
                      impulse_sigma=max(st, 0.01), inertia_sigma=3.0 * max(t.inertia_scale_sigma, 0.01), **kw)
 
 
+def translation_inputs(est) -> dict:
+    """``update``'s attitude and position-innovation keywords from a satellite_fw.gnc.estimator
+    Estimator after its step (no innovation unless this step's fix updated its translation filter)."""
+    inn = est.kf.last_innovation if est.pos_fresh else None
+    return {"att": est.att, "pos_inn": None if inn is None else inn[0],
+            "pos_S": math.nan if inn is None else float(inn[1])}
+
+
 @dataclass
 class Isolation:
     """A declared fault: 1-based thruster id, mode ("stuck-off" | "stuck-on"), time [s sim] of the
@@ -126,6 +141,7 @@ class FDI:
         self.health = np.array(["nominal"] * vehicle.n_thrusters, dtype=object)
         self.buf: list[dict] = []
         self.prev = None  # (t, omega, n_coast, m_coast) of the last period
+        self.prev_att = None  # the estimator's attitude at the last period end (this period's start)
         self.alarm = False
         self.alarms: list[float] = []  # rising edges of the detection test [s sim]
         self.isolations: list[Isolation] = []
@@ -151,10 +167,14 @@ class FDI:
         j0 = min(n - 1, max(0, int(np.ceil(t_last / dt - 1e-9)) - 1))
         return n - j0, dt * (j0 + 1 + n) / 2
 
-    def update(self, t: float, on_times: np.ndarray | None, mask: np.ndarray, omega: np.ndarray) -> None:
+    def update(self, t: float, on_times: np.ndarray | None, mask: np.ndarray, omega: np.ndarray,
+               att=None, pos_inn=None, pos_S: float = math.nan) -> None:
         """One period ending at ``t`` [s sim]: ``on_times`` [s] the period's commanded on-times (None
         for the estimator's first call), ``mask`` the known-failed mask the estimator used,
-        ``omega`` the estimator's body rate at the period end [rad/s] (3 or 1 values)."""
+        ``omega`` the estimator's body rate at the period end [rad/s] (3 or 1 values); ``att`` its
+        attitude then (quaternion or [theta]), ``pos_inn`` [m] / ``pos_S`` [m^2] the position fix's
+        innovation and variance of this period (None: no fix this period)."""
+        att_start, self.prev_att = self.prev_att, (None if att is None else np.asarray(att, float).copy())
         w = np.asarray(omega, float).reshape(self.m)
         n_c, m_c = self._coast(on_times, mask)
         prev, self.prev = self.prev, (t, w, n_c, m_c)
@@ -193,7 +213,16 @@ class FDI:
         # the period start to the coast mean time m_k (the previous coast had no extra thrust)
         sig = np.stack([-g, alpha_on - g])
         sig_first = np.stack([-g, self.a * m_c - g])
-        self.buf.append({"t": t, "t0": t - T, "r": r, "Si": Si, "sig": sig, "sig_first": sig_first})
+        # translation at the onset of a stuck-on valve: LLR of the fix's innovation (see the module doc)
+        tr = np.zeros(v.n_thrusters)
+        if pos_inn is not None and att_start is not None and pos_S > 0:
+            nax = 3 if v.dof == 6 else 2
+            R = body_to_inertial(att_start if v.dof == 6 else att_start[0])
+            d = (R @ v.directions[:, :nax].T).T  # (n, n_axes) inertial force directions
+            s_r = (v.peak_thrust / v.mass) * d * (T * T / 2 - tau * (T - tau / 2))[:, None]
+            nu = np.asarray(pos_inn, float)[:nax]
+            tr = (s_r @ nu) / pos_S - 0.5 * np.sum(s_r * s_r, axis=1) / pos_S
+        self.buf.append({"t": t, "t0": t - T, "r": r, "Si": Si, "sig": sig, "sig_first": sig_first, "tr": tr})
         self.buf = self.buf[-max(c.W, c.W_iso):]
         D = self.D = sum(float(b["r"] @ b["Si"] @ b["r"]) for b in self.buf[-c.W:])
         was, self.alarm = self.alarm, D > self.threshold
@@ -215,6 +244,18 @@ class FDI:
         qh = np.einsum("kabi,kij,kabj->kab", d, Si, d)  # (K, 2, n)
         d1 = np.stack([b["r"][None, None, :] - b["sig_first"] for b in buf])
         q1 = np.einsum("kabi,kij,kabj->kab", d1, Si, d1)  # as the onset period
+        # a stuck-on valve's own thrust is uncertain (relative s_t, as a commanded impulse): its
+        # hypotheses have covariance S + s_t^2 s s^T (Sherman-Morrison on the quadratic, plus the
+        # log-determinant ratio log(1 + s_t^2 s^T Si s))
+        e2 = self.cfg.impulse_sigma ** 2
+        for q, key in ((qh, "sig"), (q1, "sig_first")):
+            sg = np.stack([b[key][1] for b in buf])  # (K, n, m)
+            dd = np.stack([b["r"] for b in buf])[:, None, :] - sg
+            Ss = np.einsum("kij,knj->kni", Si, sg)  # Si s
+            ss = np.einsum("kni,kni->kn", sg, Ss)
+            ds = np.einsum("kni,kni->kn", dd, Ss)
+            q[:, 1, :] += -e2 * ds * ds / (1.0 + e2 * ss) + np.log1p(e2 * ss)
+        q1[:, 1, :] -= 2.0 * np.stack([b["tr"] for b in buf])  # stuck-on onset: the translation LLR
         K = len(buf)
         # onset o: periods < o nominal, o the onset period, > o faulty;
         # L = -1/2 (sum_{j<o} q0 + q1_o + sum_{j>o} qh)

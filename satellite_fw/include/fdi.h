@@ -13,7 +13,10 @@
  *   isolation       L_h = -1/2 sum_j (r_j - s_j)^T S_j^-1 (r_j - s_j) over the last W_iso periods,
  *                   h = (thruster, stuck-off | stuck-on, onset); the best (thruster, mode) is
  *                   declared when it leads nominal and every other one by llr (alarm) or
- *                   llr_quiet (no alarm) nats.
+ *                   llr_quiet (no alarm) nats. A stuck-on hypothesis's covariance includes its
+ *                   own thrust uncertainty (S + s_t^2 s s^T), and at its onset period the position
+ *                   fix's innovation nu (variance S_r) adds nu^T s_i / S_r - |s_i|^2 / (2 S_r),
+ *                   s_i = F/m R d_i (T^2/2 - tau_i (T - tau_i/2)) (same-torque thrusters differ here).
  * Tuning (W, W_iso, thresholds, noise) is generated from satellite_fw.gnc.fdi.fdi_config (vehicle
  * TOML) into struct tfr_vehicle.fdi. Pure, fixed memory (no heap), O(W_iso n m^2) per period.
  */
@@ -36,6 +39,7 @@ struct fdi_period {
     double Si[3][3];                           /**< S^-1 [(rad/s)^-2] */
     double sig[2][TFR_MAX_THRUSTERS][3];       /**< [mode][thruster] signature, fault all period */
     double sig_first[2][TFR_MAX_THRUSTERS][3]; /**< the same as the onset period */
+    double tr[TFR_MAX_THRUSTERS];              /**< stuck-on onset here: translation LLR [nats] */
 };
 
 struct fdi {
@@ -47,6 +51,8 @@ struct fdi {
     int n_buf;
     bool have_prev;
     double prev_t, prev_w[3], prev_m; /**< last period: end time, rate, coast mean time */
+    bool have_att;
+    double prev_att[4];               /**< the estimator's attitude at the last period end */
     int prev_n;                       /**< last period's coast sample count */
     bool alarm;
     uint32_t n_alarms;                /**< rising edges of the test (and quiet isolations) */
@@ -65,10 +71,12 @@ void fdi_init(struct fdi *f, const struct tfr_vehicle *v);
 /**
  * One period ending at t [s sim]: on_times[n_thrusters] [s] the period's commanded on-times (NULL for
  * the estimator's first step), mask the known-failed bits the estimator used, omega[m] the
- * estimator's rate at the period end [rad/s]. Returns the 1-based thruster isolated in this call,
- * or 0.
+ * estimator's rate at the period end [rad/s], att its attitude then (quaternion scalar last, 3DOF
+ * att[0] = theta; NULL: none), pos_inn[n_axes] [m] / pos_S [m^2] this period's position-fix
+ * innovation and variance (NULL: no fix). Returns the 1-based thruster isolated in this call, or 0.
  */
-int fdi_update(struct fdi *f, double t, const double *on_times, uint16_t mask, const double *omega);
+int fdi_update(struct fdi *f, double t, const double *on_times, uint16_t mask, const double *omega,
+               const double *att, const double *pos_inn, double pos_S);
 
 /** Bits of the thrusters isolated in the given health state (bit i = thruster i+1). */
 uint16_t fdi_bits(const struct fdi *f, enum fdi_health h);

@@ -317,6 +317,7 @@ int estimator_step(struct estimator *e, const double *on_prev, uint16_t failed_b
     if (six && sqrt(s->att[0] * s->att[0] + s->att[1] * s->att[1] + s->att[2] * s->att[2] +
                     s->att[3] * s->att[3]) <= 0.5)
         fix = false; /* an all-zero attitude frame is invalid */
+    e->pos_fresh = false;
     if (!e->init) {
         update(e, s->pos);
         static const double q_id[4] = {0.0, 0.0, 0.0, 1.0};
@@ -331,6 +332,7 @@ int estimator_step(struct estimator *e, const double *on_prev, uint16_t failed_b
         }
         if (fix) {
             update(e, s->pos);
+            e->pos_fresh = true; /* pos_inn / pos_S are this period's */
             if (six) mekf_update(e, s->att);
             else planar_update(e, s->att[0]);
         }

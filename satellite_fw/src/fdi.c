@@ -57,6 +57,19 @@ static double quad(int m, const double *d, double Si[3][3]) /* d^T Si d */
     return s;
 }
 
+/* -e2 (d^T Si s)^2 / (1 + e2 s^T Si s) + log(1 + e2 s^T Si s), d = r - s */
+static double on_correction(int m, const double *r, const double *s, double Si[3][3], double e2)
+{
+    double Ss[3] = {0, 0, 0}, ss = 0.0, ds = 0.0;
+    for (int i = 0; i < m; i++)
+        for (int j = 0; j < m; j++) Ss[i] += Si[i][j] * s[j];
+    for (int i = 0; i < m; i++) {
+        ss += s[i] * Ss[i];
+        ds += (r[i] - s[i]) * Ss[i];
+    }
+    return -e2 * ds * ds / (1.0 + e2 * ss) + log1p(e2 * ss);
+}
+
 static void inv3(double S[3][3], double Si[3][3]) /* adjugate / determinant (S symmetric PD) */
 {
     double c00 = S[1][1] * S[2][2] - S[1][2] * S[2][1], c01 = S[1][2] * S[2][0] - S[1][0] * S[2][2];
@@ -90,6 +103,7 @@ static int isolate(struct fdi *f, double t, double llr)
     const struct tfr_vehicle *v = f->v;
     int n = v->n_thrusters, m = f->m, W = v->fdi.W_iso;
     int K = f->n_buf < W ? f->n_buf : W;
+    double e2 = v->fdi.impulse_sigma * v->fdi.impulse_sigma;
     const struct fdi_period *b = &f->buf[f->n_buf - K];
     double c0[FDI_MAX_BUF + 1], q1[FDI_MAX_BUF][2][TFR_MAX_THRUSTERS], ch[FDI_MAX_BUF + 1][2][TFR_MAX_THRUSTERS];
     c0[0] = 0.0;
@@ -104,8 +118,13 @@ static int isolate(struct fdi *f, double t, double llr)
                     d[j] = b[k].r[j] - b[k].sig[a][i][j];
                     d1[j] = b[k].r[j] - b[k].sig_first[a][i][j];
                 }
-                ch[k][a][i] = (k == K - 1 ? 0.0 : ch[k + 1][a][i]) + quad(m, d, (double(*)[3])b[k].Si);
-                q1[k][a][i] = quad(m, d1, (double(*)[3])b[k].Si);
+                double qd = quad(m, d, (double(*)[3])b[k].Si), qd1 = quad(m, d1, (double(*)[3])b[k].Si);
+                if (a == 1) { /* stuck-on: covariance S + s_t^2 s s^T (Sherman-Morrison, log det) */
+                    qd += on_correction(m, b[k].r, b[k].sig[1][i], (double(*)[3])b[k].Si, e2);
+                    qd1 += on_correction(m, b[k].r, b[k].sig_first[1][i], (double(*)[3])b[k].Si, e2) - 2.0 * b[k].tr[i];
+                }
+                ch[k][a][i] = (k == K - 1 ? 0.0 : ch[k + 1][a][i]) + qd;
+                q1[k][a][i] = qd1;
             }
     double Lb[2][TFR_MAX_THRUSTERS];
     int best_o[2][TFR_MAX_THRUSTERS];
@@ -153,7 +172,8 @@ static int isolate(struct fdi *f, double t, double llr)
     return bi + 1;
 }
 
-int fdi_update(struct fdi *f, double t, const double *on_times, uint16_t mask, const double *omega)
+int fdi_update(struct fdi *f, double t, const double *on_times, uint16_t mask, const double *omega,
+               const double *att, const double *pos_inn, double pos_S)
 {
     const struct tfr_vehicle *v = f->v;
     const struct tfr_fdi_consts *c = &v->fdi;
@@ -161,6 +181,11 @@ int fdi_update(struct fdi *f, double t, const double *on_times, uint16_t mask, c
     double m_c, T = v->period_s, w[3] = {0.0, 0.0, 0.0};
     for (int j = 0; j < m; j++) w[j] = omega[j];
     coast(f, on_times, mask, &n_c, &m_c);
+    bool had_att = f->have_att;
+    double att_start[4] = {f->prev_att[0], f->prev_att[1], f->prev_att[2], f->prev_att[3]};
+    f->have_att = att != NULL;
+    if (att != NULL)
+        for (int j = 0; j < (v->dof == 6 ? 4 : 1); j++) f->prev_att[j] = att[j];
     bool had = f->have_prev;
     double pw[3] = {f->prev_w[0], f->prev_w[1], f->prev_w[2]}, pm = f->prev_m;
     int pn = f->prev_n;
@@ -246,6 +271,24 @@ int fdi_update(struct fdi *f, double t, const double *on_times, uint16_t mask, c
             p.sig[1][i][j] = alpha_on[i][j] - g[i][j];
             p.sig_first[1][i][j] = f->a[i][j] * m_c - g[i][j];
         }
+    /* translation at the onset of a stuck-on valve: s_i = F/m R d_i (T^2/2 - tau_i (T - tau_i/2)) */
+    if (pos_inn != NULL && had_att && pos_S > 0) {
+        double R[3][3];
+        vehicle_body_to_inertial(v, att_start, R);
+        for (int i = 0; i < n; i++) {
+            double tau = f->health[i] == FDI_STUCK_OFF ? 0.0 : on_times[i];
+            double k = (v->peak_thrust_n / v->mass_kg) * (T * T / 2 - tau * (T - tau / 2));
+            double sn = 0.0, s2 = 0.0;
+            for (int ax = 0; ax < v->n_axes; ax++) {
+                double d = 0.0;
+                for (int c2 = 0; c2 < v->n_axes; c2++) d += R[ax][c2] * v->direction[i][c2];
+                double sr = k * d;
+                sn += sr * pos_inn[ax];
+                s2 += sr * sr;
+            }
+            p.tr[i] = sn / pos_S - 0.5 * s2 / pos_S;
+        }
+    }
     p.t = t;
     p.t0 = t - T;
     int keep = c->W > c->W_iso ? c->W : c->W_iso;

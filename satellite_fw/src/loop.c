@@ -189,7 +189,8 @@ static bool step_estimate(struct loop *l, const struct loop_in *in, struct loop_
     estimator_step(&l->est, l->have_last_on ? l->last_on : NULL, l->failed, &in->sample, x);
     /* 3b. FDI on this estimate: stuck-off joins the detected mask and a request goes up at once */
     uint32_t n_alarms = l->fdi.n_alarms;
-    int got = fdi_update(&l->fdi, in->t, l->have_last_on ? l->last_on : NULL, l->failed, l->est.rate);
+    int got = fdi_update(&l->fdi, in->t, l->have_last_on ? l->last_on : NULL, l->failed, l->est.rate, l->est.q,
+                         l->est.pos_fresh ? l->est.pos_inn : NULL, l->est.pos_S);
     if (l->fdi.n_alarms != n_alarms) event_add(out, LOOP_EV_FDI_ALARM, 0, 0, 0, 0, 0);
     if (got) {
         event_add(out, LOOP_EV_FDI, (uint32_t)got, l->fdi.health[got - 1], 0, 0, 0);
