@@ -22,6 +22,7 @@ def plot_coverage(cov: dict, path: Path) -> Path:
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
     w = 0.8 / max(len(cov), 1)
     x = np.arange(len(sizes))
+    ticked: set = set()  # thesis legends, once per controller
     for ax, kind in zip(axes, ("classes", "combinations"), strict=True):
         for i, (c, e) in enumerate(cov.items()):
             vals = [e["by_size"][s]["handled"][BOTH][kind + "_pct"] if s in e["by_size"] else 0 for s in sizes]
@@ -36,8 +37,10 @@ def plot_coverage(cov: dict, path: Path) -> Path:
                 ax.text(b.get_x() + b.get_width() / 2, max(v, hi) + 1, f"{v:.0f}", ha="center", fontsize=8)
             th = THESIS.get(base_name(c))
             if th:
+                first = ax is axes[0] and base_name(c) not in ticked
+                ticked.add(base_name(c))
                 ax.scatter(x + (i - (len(cov) - 1) / 2) * w, [th[s] for s in sizes], marker="_", s=400,
-                           color="k", zorder=3, label=f"thesis {base_name(c)}" if ax is axes[0] else None)
+                           color="k", zorder=3, label=f"thesis {base_name(c)}" if first else None)
         ax.set_xticks(x, [SIZE_NAMES.get(s, s) for s in sizes])
         ax.set_title(f"failure cases handled, over {kind} (95 % Wilson; hatched: extrapolated)", fontsize=9)
         ax.set_ylim(0, 110)
