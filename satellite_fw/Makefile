@@ -41,7 +41,7 @@ $(BUILD)/gen/vehicle_gen.c: tools/gen_vehicle.py $(wildcard $(ROOT)/sim_plant/ve
                             $(ROOT)/satellite_fw/gnc/attitude_filter.py \
                             $(ROOT)/satellite_fw/gnc/pd.py $(ROOT)/satellite_fw/gnc/allocation.py \
                             $(ROOT)/satellite_fw/gnc/piecewise.py $(ROOT)/satellite_fw/gnc/registry.py \
-                            $(ROOT)/satellite_fw/gnc/fdi.py
+                            $(ROOT)/satellite_fw/gnc/fdi.py $(ROOT)/sim_plant/goal.py
 	$(PYTHON) tools/gen_vehicle.py $@
 
 $(BUILD)/%.o: src/%.c $(GEN)/STAMP | $(BUILD)/gen/vehicle_gen.c

@@ -137,3 +137,43 @@ def test_piecewise_c_matches_python_under_truth_errors_and_noise(cg, vehicle, fa
         worst = max(worst, float(np.max(np.abs(f_py - f_c))))
     assert worst <= TOL_N, f"max |f_py - f_c| = {worst:.3g} N"
     assert py.i == cg.lib.onboard_leg(buf) and py.i >= 2  # through the translation leg
+
+
+def _switch_states(seconds: float = 23.0, after: int = 120):
+    """The MPC flies the 6DOF maneuver with thruster 9 failed for ``seconds``; then the on-board piecewise
+    controller (planned from the maneuver start, as the ground commands it) flies on from that state."""
+    from sim_plant.plant import Plant
+    from sim_plant.thrusters import ThrusterFailure
+
+    v = load_vehicle("6dof")
+    mask = v.mask([9])
+    x0, xg = maneuver(6, "representative")
+    xs = run_sim(SimOptions(controller="mpc", failed=(9,), duration_s=seconds)).X[-1]
+    plant = Plant(v, xs)
+    plant.inject(ThrusterFailure(9))
+    ctrl = onboard("piecewise", v, mask, x0, xg)
+    X = [plant.x.copy()]
+    for k in range(after):
+        plant.step(v.on_times(np.where(mask, 0.0, ctrl.step(k, k * v.period, plant.x))))
+        X.append(plant.x.copy())
+    return v, mask, x0, xg, np.array(X), ctrl
+
+
+def test_piecewise_replan_after_a_switch_c_matches_python(cg):
+    """A switch from the MPC mid-maneuver (23 s: 22 deg off, 3.6 deg/s, 12 mm/s): the planner nulls the
+    rates first (inside the 0.1 deg/s leg tolerance within 15 s: the satellite stays under control),
+    then re-plans from there with return rotations to the goal attitude; C and Python agree to 1e-9."""
+    v, mask, x0, xg, X, ctrl = _switch_states()
+    t_re = [t for t, _, label in ctrl.leg_log if label.startswith("re-plan")]
+    assert len(t_re) == 1 and t_re[0] <= 15.0
+    assert np.degrees(np.linalg.norm(X[int(t_re[0]), 10:13])) <= 0.1  # LegTolerances.rate_deg_s
+    py = onboard("piecewise", v, mask, x0, xg)
+    buf, rc = cg.controller("6dof", ONBOARD["piecewise"], 1 << 8, x0, xg)
+    assert rc == 0
+    worst = 0.0
+    for k, x in enumerate(X[:-1]):
+        f_py = np.asarray(py.step(k, k * v.period, x), float)
+        f_c = cg.step(buf, k, k * v.period, x, v.n_thrusters)
+        worst = max(worst, float(np.max(np.abs(f_py - f_c))))
+    assert worst <= TOL_N, f"max |f_py - f_c| = {worst:.3g} N"
+    assert py.i == cg.lib.onboard_leg(buf) and py.i >= 2

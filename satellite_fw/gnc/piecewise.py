@@ -41,7 +41,7 @@ from satellite_fw.gnc.allocation import ActiveSetAllocator
 from satellite_fw.gnc.pd import PDController, PDGains
 from satellite_fw.gnc.registry import tuned_weights
 from sim_plant.dynamics import dcm, qmul, quat_from_axis_angle, rot2
-from sim_plant.goal import errors
+from sim_plant.goal import Tolerances, errors
 
 AXES = "xyz"
 
@@ -178,6 +178,49 @@ def plan_piecewise(vehicle, mask, x0: np.ndarray, x_goal: np.ndarray) -> Plan:
     return _plan_3dof(cap, rows, x0, x_goal, delta, dist)
 
 
+def replan(vehicle, mask, x: np.ndarray, x_goal: np.ndarray) -> Plan:
+    """The plan from the rest state ``x`` at any attitude (a re-plan in flight): as plan_piecewise,
+    but when the attitude differs from the goal's the return rotations are the proper Euler sequence
+    a-b-a (a, b the plan's torque axes) from the translation attitude to the goal attitude."""
+    x = np.asarray(x, float)
+    if vehicle.dof == 6:
+        x_same = x.copy()
+        x_same[6:10] = x_goal[6:10]
+        plan = plan_piecewise(vehicle, mask, x_same, x_goal)  # the capability check
+        if np.allclose(np.abs(x[6:10] @ x_goal[6:10]), 1.0, atol=1e-9):
+            return plan_piecewise(vehicle, mask, x, x_goal)
+        delta = np.asarray(x_goal, float)[0:3] - x[0:3]
+        return _plan_6dof(plan.capability, plan.wrench_rows, x, np.asarray(x_goal, float), delta,
+                          float(np.linalg.norm(delta)))
+    return plan_piecewise(vehicle, mask, x, x_goal)
+
+
+def _qconj(q):
+    return np.array([-q[0], -q[1], -q[2], q[3]])
+
+
+def _return_legs(i1: int, i2: int, q2, qg, state) -> list[Leg]:
+    """Rotations from q2 to qg about body axes a, b, a ((a, b) = (i2, i1) or (i1, i2)): the first two
+    put the body a axis on the goal's (_align), the third about a closes the rest; least total angle."""
+    I3 = np.eye(3)
+    from sim_plant.dynamics import dcm
+
+    best = None
+    for a, b in ((i2, i1), (i1, i2)):
+        d = dcm(q2) @ (dcm(qg).T @ I3[a])  # the goal's a axis in the q2 body frame
+        for g1, g2 in _align(I3[a], I3[b], I3[a], d):
+            qa = qmul(quat_from_axis_angle(I3[a], g1), q2)
+            qb = qmul(quat_from_axis_angle(I3[b], g2), qa)
+            qr = qmul(qg, _qconj(qb))
+            g3 = float((2.0 * np.arctan2(qr[a], qr[3]) + np.pi) % (2 * np.pi) - np.pi)
+            cost = abs(g1) + abs(g2) + abs(g3)
+            if best is None or cost < best[0] - 1e-9:
+                best = (cost, a, b, g1, g2, g3, qa, qb)
+    _, a, b, g1, g2, g3, qa, qb = best
+    return [Leg(LegKind.ROTATE, a, g1, state(qa)), Leg(LegKind.ROTATE, b, g2, state(qb)),
+            Leg(LegKind.ROTATE, a, g3, state(np.asarray(qg, float)))]
+
+
 def _plan_6dof(cap, rows, x0, x_goal, delta, dist) -> Plan:
     from sim_plant.dynamics import dcm
 
@@ -210,8 +253,12 @@ def _plan_6dof(cap, rows, x0, x_goal, delta, dist) -> Plan:
 
     r0, rg = x0[0:3], x_goal[0:3]
     legs = [Leg(LegKind.ROTATE, i1, alpha, state(r0, q1)), Leg(LegKind.ROTATE, i2, beta, state(r0, q2)),
-            Leg(LegKind.TRANSLATE, fa, 0.0, state(rg, q2)), Leg(LegKind.ROTATE, i2, -beta, state(rg, q1)),
-            Leg(LegKind.ROTATE, i1, -alpha, state(rg, x_goal[6:10]))]
+            Leg(LegKind.TRANSLATE, fa, 0.0, state(rg, q2))]
+    if np.allclose(np.abs(q0 @ x_goal[6:10]), 1.0, atol=1e-9):
+        legs += [Leg(LegKind.ROTATE, i2, -beta, state(rg, q1)),
+                 Leg(LegKind.ROTATE, i1, -alpha, state(rg, x_goal[6:10]))]
+    else:  # a re-plan from another attitude (replan)
+        legs += _return_legs(i1, i2, q2, x_goal[6:10] / np.linalg.norm(x_goal[6:10]), lambda q: state(rg, q))
     legs = [leg for leg in legs if leg.kind is LegKind.TRANSLATE or abs(leg.angle) > 1e-9]
     return Plan(cap, fa, sgn, tuple(legs), rows)
 
@@ -321,8 +368,11 @@ class PiecewiseController:
         # per axis [N]: +f_hi / -f_lo allowed; a one-way axis (pure force in one direction only)
         # is used that way, the other direction is 0; f_lim: the bidirectional axes' clip
         self._f_hi, self._f_lo = force_fraction * caps[:, 0], force_fraction * caps[:, 1]
-        self.plan = plan_piecewise(vehicle, mask, x0, self._hold_point(x_goal, hold_offset_m))
+        self._mask, self._x0 = np.asarray(mask, bool).copy(), np.asarray(x0, float).copy()
+        self._goal = self._hold_point(x_goal, hold_offset_m)
+        self.plan = plan_piecewise(vehicle, mask, x0, self._goal)
         self.tol = tol or LegTolerances()
+        self._started = self.nulling = False
         self._f_lim = np.where(self.plan.wrench_rows[:nf], np.minimum(self._f_hi, self._f_lo), 0.0)
         self._tilt_max = np.radians(tilt_max_deg)
         # torque rows the PD drives in full: some working thruster gives each sign (purely or not)
@@ -399,7 +449,43 @@ class PiecewiseController:
                 ref[4] = ref[4] + s * theta
         return ref
 
+    def _null_step(self, t: float, x: np.ndarray) -> np.ndarray | None:
+        """Rate nulling before a re-plan: brake every rate and velocity (damping terms only); once the
+        rate is inside the leg tolerance, re-plan from the state at rest (replan) and return None."""
+        tol, nf, g, v = self.tol, self._nf, self.pd.g, self.v
+        nx = x.size
+        if errors(v.dof, x, x)[3] <= tol.rate_deg_s:
+            xr = x.copy()
+            xr[nf:2 * nf] = 0.0
+            xr[nx - (3 if nf == 3 else 1):] = 0.0
+            self.plan, self.i, self.nulling = replan(v, self._mask, xr, self._goal), 0, False
+            self.ref = self.plan.legs[0].x_ref
+            self.pd.set_reference(self.ref, resample=True)
+            self.leg_log.append((float(t), 0, "re-plan: " + self.plan.legs[0].label()))
+            return None
+        J = np.asarray(v.inertia, float)
+        R = dcm(x[6:10]) if nf == 3 else rot2(x[4]).T
+        w = np.concatenate([-(2 * g.zeta_pos * g.wn_pos * v.mass) * (R @ x[nf:2 * nf]),
+                            -(2 * g.zeta_att * g.wn_att) * J * x[nx - J.size:]])
+        w[:nf] = np.clip(w[:nf], -self._f_lo, self._f_hi)
+        return self.pd.allocate(w)
+
     def step(self, k: int, t: float, x: np.ndarray) -> np.ndarray:
+        # Re-planning rule: flown from a state that is not at rest at the plan's start (outside the
+        # SPEC 5 band around it: a controller switch or a rebuild mid-flight), null the rates first,
+        # then plan from there.
+        if not self._started:
+            self._started = True
+            band = Tolerances()
+            e = errors(self.v.dof, x, self._x0)
+            self.nulling = not (e[0] <= band.position_m and e[1] <= band.attitude_deg
+                                and e[2] <= band.speed_m_s and e[3] <= band.rate_deg_s)
+            if self.nulling:
+                self.leg_log.append((float(t), -1, "null rates"))
+        if self.nulling:
+            f = self._null_step(t, x)
+            if f is not None:
+                return f
         # Leg logic: advance (one leg per period) when the current, non-final leg is inside
         # its tolerances; the PD loops then resample at once against the new reference.
         if self.i < len(self.plan.legs) - 1 and self._leg_done(x):

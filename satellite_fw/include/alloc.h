@@ -38,6 +38,10 @@ struct gnc_consts {
     double hold_offset_m;       /**< hold point offset against one-way force axes [m] */
     double hold_deadband_deg;   /**< hold dead-band for impure torque signs [deg] */
     double v_cruise_m_s;        /**< translation carrot speed [m/s] */
+    double band_position_m;     /**< sim_plant.goal.Tolerances (SPEC 5 band): the re-plan rule */
+    double band_attitude_deg;
+    double band_speed_m_s;
+    double band_rate_deg_s;
 };
 extern const struct gnc_consts tfr_gnc;
 

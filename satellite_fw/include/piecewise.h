@@ -23,7 +23,7 @@
 #include "pd.h"
 #include "vehicle.h"
 
-#define PW_MAX_LEGS 5
+#define PW_MAX_LEGS 6 /* 2 rotations, the translation, up to 3 return rotations (a re-plan) */
 
 enum pw_leg_kind { PW_ROTATE = 0, PW_TRANSLATE = 1 };
 
@@ -55,6 +55,10 @@ struct piecewise {
     double ref[TFR_STATE_MAX];     /**< the current leg's reference (translation: tilted) */
     bool tq_pd[3];                 /**< torque rows driven by the full PD (else: rate brake only) */
     double t_hi[3], t_lo[3];       /**< [N m] pure torque capacity per sign */
+    uint16_t mask;
+    double x0[TFR_STATE_MAX];      /**< the plan's start state */
+    double goal[TFR_STATE_MAX];    /**< the hold point (the goal moved off one-way force axes) */
+    bool started, nulling;         /**< first step seen; nulling the rates before a re-plan */
     struct pd pd;
     struct alloc alloc;
     int leg;                       /**< current leg index */
@@ -72,6 +76,11 @@ void pw_pure_force_capacities(const struct tfr_vehicle *v, uint16_t mask, int ax
  * plannable) or (6DOF) the goal attitude differs from the start attitude; -TFR_ERANGE on a non-finite state.
  */
 int pw_plan(const struct tfr_vehicle *v, uint16_t mask, const double *x0, const double *x_goal, struct pw_plan *plan);
+/**
+ * Plan from the rest state x at any attitude (a re-plan in flight): as pw_plan, but when the attitude
+ * differs from the goal's the return rotations are the Euler sequence a-b-a to the goal attitude.
+ */
+int pw_replan(const struct tfr_vehicle *v, uint16_t mask, const double *x, const double *x_goal, struct pw_plan *plan);
 /** Plan and set up the tracker (force_fraction from tfr_gnc); errors as pw_plan. */
 int piecewise_init(struct piecewise *pw, const struct tfr_vehicle *v, uint16_t mask, const double *x0,
                    const double *x_goal);

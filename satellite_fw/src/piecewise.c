@@ -164,6 +164,61 @@ static void quat_axis(int axis, double angle, double *q)
     q[3] = cos(angle / 2);
 }
 
+/*
+ * Rotations from q2 to the goal attitude about body axes a, b, a ((a, b) = (i2, i1) or (i1, i2)): the
+ * first two put the body a axis on the goal's (align), the third about a closes the rest; least total
+ * angle (piecewise.py _return_legs).
+ */
+static void return_legs(const struct tfr_vehicle *v, struct pw_plan *p, int i1, int i2, const double *q2,
+                        const double *xg)
+{
+    static const double I3[3][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}};
+    double n = sqrt(xg[6] * xg[6] + xg[7] * xg[7] + xg[8] * xg[8] + xg[9] * xg[9]), qg[4];
+    for (int i = 0; i < 4; i++) qg[i] = xg[6 + i] / n;
+    double Rg[3][3], R2[3][3];
+    vehicle_body_to_inertial(v, qg, Rg);
+    vehicle_body_to_inertial(v, q2, R2);
+    const int order[2][2] = {{i2, i1}, {i1, i2}};
+    bool found = false;
+    double best = 0.0, bg[3] = {0}, bqa[4] = {0}, bqb[4] = {0};
+    int ba = 0, bb = 0;
+    for (int o = 0; o < 2; o++) {
+        int a = order[o][0], b = order[o][1];
+        double ga[3] = {Rg[0][a], Rg[1][a], Rg[2][a]}, d[3], roots[2][2];
+        for (int i = 0; i < 3; i++) d[i] = R2[0][i] * ga[0] + R2[1][i] * ga[1] + R2[2][i] * ga[2];
+        int nr = align(I3[a], I3[b], I3[a], d, roots);
+        for (int r = 0; r < nr; r++) {
+            double qx[4], qa[4], qb[4], qc[4], qr[4];
+            quat_axis(a, roots[r][0], qx);
+            qmul(qx, q2, qa);
+            quat_axis(b, roots[r][1], qx);
+            qmul(qx, qa, qb);
+            qc[0] = -qb[0];
+            qc[1] = -qb[1];
+            qc[2] = -qb[2];
+            qc[3] = qb[3];
+            qmul(qg, qc, qr);
+            double g3 = pd_pymod(2.0 * atan2(qr[a], qr[3]) + TFR_PI, 2 * TFR_PI) - TFR_PI;
+            double cost = fabs(roots[r][0]) + fabs(roots[r][1]) + fabs(g3);
+            if (!found || cost < best - 1e-9) {
+                found = true;
+                best = cost;
+                ba = a;
+                bb = b;
+                bg[0] = roots[r][0];
+                bg[1] = roots[r][1];
+                bg[2] = g3;
+                memcpy(bqa, qa, sizeof qa);
+                memcpy(bqb, qb, sizeof qb);
+            }
+        }
+    }
+    const double *rg = xg;
+    leg_set(p, PW_ROTATE, ba, bg[0], xg, 13, rg, 3, bqa, 4, 6);
+    leg_set(p, PW_ROTATE, bb, bg[1], xg, 13, rg, 3, bqb, 4, 6);
+    leg_set(p, PW_ROTATE, ba, bg[2], xg, 13, rg, 3, qg, 4, 6);
+}
+
 static void plan_6dof(const struct tfr_vehicle *v, struct pw_plan *p, const double *x0, const double *xg,
                       const double *delta, double dist)
 {
@@ -218,8 +273,14 @@ static void plan_6dof(const struct tfr_vehicle *v, struct pw_plan *p, const doub
     leg_set(p, PW_ROTATE, i1, alpha, xg, 13, r0, 3, q1, 4, 6);
     leg_set(p, PW_ROTATE, i2, beta, xg, 13, r0, 3, q2, 4, 6);
     leg_set(p, PW_TRANSLATE, p->force_axis, 0.0, xg, 13, rg, 3, q2, 4, 6);
-    leg_set(p, PW_ROTATE, i2, -beta, xg, 13, rg, 3, q1, 4, 6);
-    leg_set(p, PW_ROTATE, i1, -alpha, xg, 13, rg, 3, &xg[6], 4, 6);
+    double qq = 0.0;
+    for (int i = 0; i < 4; i++) qq += q0[i] * xg[6 + i];
+    if (fabs(fabs(qq) - 1.0) <= 1e-9 + 1e-5) { /* numpy.allclose(atol 1e-9): back the same way */
+        leg_set(p, PW_ROTATE, i2, -beta, xg, 13, rg, 3, q1, 4, 6);
+        leg_set(p, PW_ROTATE, i1, -alpha, xg, 13, rg, 3, &xg[6], 4, 6);
+        return;
+    }
+    return_legs(v, p, i1, i2, q2, xg);
 }
 
 static void plan_3dof(struct pw_plan *p, const double *x0, const double *xg, const double *delta, double dist)
@@ -274,6 +335,26 @@ int pw_plan(const struct tfr_vehicle *v, uint16_t mask, const double *x0, const 
     return 0;
 }
 
+int pw_replan(const struct tfr_vehicle *v, uint16_t mask, const double *x, const double *x_goal, struct pw_plan *plan)
+{
+    if (v->dof != 6) return pw_plan(v, mask, x, x_goal, plan);
+    double xs[TFR_STATE_MAX];
+    memcpy(xs, x, (size_t)v->state_len * sizeof(double));
+    memcpy(&xs[6], &x_goal[6], 4 * sizeof(double));
+    int rc = pw_plan(v, mask, xs, x_goal, plan); /* the capability check */
+    if (rc != 0) return rc;
+    double qq = 0.0;
+    for (int i = 6; i < 10; i++) qq += x[i] * x_goal[i];
+    if (fabs(fabs(qq) - 1.0) <= 1e-9 + 1e-5) return pw_plan(v, mask, x, x_goal, plan);
+    double delta[3], d2 = 0.0;
+    for (int i = 0; i < 3; i++) {
+        delta[i] = x_goal[i] - x[i];
+        d2 += delta[i] * delta[i];
+    }
+    plan_6dof(v, plan, x, x_goal, delta, sqrt(d2));
+    return 0;
+}
+
 int piecewise_init(struct piecewise *pw, const struct tfr_vehicle *v, uint16_t mask, const double *x0,
                    const double *x_goal)
 {
@@ -303,6 +384,9 @@ int piecewise_init(struct piecewise *pw, const struct tfr_vehicle *v, uint16_t m
     }
     int rc = pw_plan(v, mask, x0, xh, &pw->plan);
     if (rc != 0) return rc;
+    pw->mask = mask;
+    memcpy(pw->x0, x0, (size_t)v->state_len * sizeof(double));
+    memcpy(pw->goal, xh, (size_t)v->state_len * sizeof(double));
     for (int i = 0; i < nf; i++)
         pw->f_lim[i] = pw->plan.rows[i] ? (pw->f_hi[i] < pw->f_lo[i] ? pw->f_hi[i] : pw->f_lo[i]) : 0.0;
     pd_init(&pw->pd, v, NULL, pw->plan.legs[0].x_ref);
@@ -417,9 +501,55 @@ static void tilt_reference(struct piecewise *pw, int64_t k, const double *x)
     }
 }
 
+/*
+ * Rate nulling before a re-plan: brake every rate and velocity (damping terms only); once the rate is
+ * inside the leg tolerance, re-plan from the state at rest (pw_replan) and return 1 (f not written).
+ */
+static int null_step(struct piecewise *pw, double t, const double *x, double *f)
+{
+    const struct tfr_vehicle *v = pw->v;
+    int nf = v->n_axes, nt = v->dof == 6 ? 3 : 1, nx = v->state_len;
+    double rt = (v->dof == 6 ? norm3(&x[10]) : fabs(x[5])) * DEG;
+    if (rt <= tfr_gnc.leg_rate_deg_s) {
+        double xr[TFR_STATE_MAX];
+        memcpy(xr, x, (size_t)nx * sizeof(double));
+        for (int i = 0; i < nf; i++) xr[nf + i] = 0.0;
+        for (int i = 0; i < nt; i++) xr[nx - nt + i] = 0.0;
+        struct pw_plan np;
+        if (pw_replan(v, pw->mask, xr, pw->goal, &np) == 0) pw->plan = np;
+        pw->leg = 0;
+        pw->nulling = false;
+        memcpy(pw->ref, pw->plan.legs[0].x_ref, sizeof pw->ref);
+        pd_set_reference(&pw->pd, pw->ref, true);
+        pw->leg_start_s[0] = t;
+        return 1;
+    }
+    const struct pd_gains *g = &pw->pd.g;
+    double kd = 2 * g->zeta_pos * g->wn_pos * v->mass_kg, R[3][3], w[PD_MAX_WRENCH];
+    vehicle_body_to_inertial(v, nf == 3 ? &x[6] : &x[4], R);
+    for (int i = 0; i < nf; i++) {
+        double vb = 0.0;
+        for (int j = 0; j < nf; j++) vb += R[j][i] * x[nf + j];
+        w[i] = clampd(-kd * vb, -pw->f_lo[i], pw->f_hi[i]);
+    }
+    for (int i = 0; i < nt; i++) w[nf + i] = -(2 * g->zeta_att * g->wn_att) * v->inertia_kg_m2[i] * x[nx - nt + i];
+    alloc_solve(&pw->alloc, w, f);
+    return 0;
+}
+
 int piecewise_step(struct piecewise *pw, int64_t k, double t, const double *x, double *f)
 {
     const struct tfr_vehicle *v = pw->v;
+    /* Re-planning rule: flown from a state outside the SPEC 5 band around the plan's start (a switch or
+     * a rebuild mid-flight), null the rates first, then plan from there. */
+    if (!pw->started) {
+        pw->started = true;
+        double pe, sp, rt, ae;
+        leg_errors(v, x, pw->x0, &pe, &sp, &rt, &ae);
+        pw->nulling = !(pe <= tfr_gnc.band_position_m && ae <= tfr_gnc.band_attitude_deg &&
+                        sp <= tfr_gnc.band_speed_m_s && rt <= tfr_gnc.band_rate_deg_s);
+    }
+    if (pw->nulling && null_step(pw, t, x, f) == 0) return 0;
     /* Leg logic: advance one leg per period; the PD loops resample against the new reference. */
     if (pw->leg < pw->plan.n_legs - 1 && leg_done(pw, x)) {
         pw->leg++;
