@@ -15,12 +15,16 @@ are sim_plant.dynamics.f with a wrench input: D = [I 0], L = [0 I], u = [F_b; ta
 
 from __future__ import annotations
 
+import importlib.util
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from sim_plant import _plantcore
-from sim_plant.dynamics import BLAS_FUSED, RigidBodyParams, f, normalize_attitude, rk4
+if importlib.util.find_spec("sim_plant._plantcore") is None:  # no silent fallback: an unbuilt kernel is a set-up error
+    raise ImportError("sim_plant._plantcore is not built: run scripts/setup.sh "
+                      "(pip install -e . compiles sim_plant/_plantcore.c)")
+from sim_plant import _plantcore  # noqa: E402  (compiled by pip install -e . / scripts/setup.sh)
+from sim_plant.dynamics import BLAS_FUSED, RigidBodyParams, f, normalize_attitude, rk4  # noqa: E402
 from sim_plant.sensors import Measurement, Sensors
 from sim_plant.thrusters import ThrusterBank, ThrusterFailure, _rotate
 from sim_plant.vehicle import Vehicle

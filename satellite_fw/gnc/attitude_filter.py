@@ -21,10 +21,15 @@ The C port (satellite_fw/src/estimator.c) follows these steps operation by opera
 
 from __future__ import annotations
 
+import importlib.util
+
 import numpy as np
 
-from satellite_fw.gnc import _filtercore
-from sim_plant.dynamics import BLAS_FUSED, dcm, qconj, qmul
+if importlib.util.find_spec("satellite_fw.gnc._filtercore") is None:  # no silent fallback: unbuilt = set-up error
+    raise ImportError("satellite_fw.gnc._filtercore is not built: run scripts/setup.sh "
+                      "(pip install -e . compiles satellite_fw/gnc/_filtercore.c)")
+from satellite_fw.gnc import _filtercore  # noqa: E402  (compiled by pip install -e . / scripts/setup.sh)
+from sim_plant.dynamics import BLAS_FUSED, dcm, qconj, qmul  # noqa: E402
 
 
 def rotvec_quat(phi: np.ndarray) -> np.ndarray:
