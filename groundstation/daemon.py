@@ -291,6 +291,8 @@ class GroundStation:
         committed = {req.k + i: v.thrusters_to_pairs(np.asarray(on) / T * v.peak_thrust)
                      for i, on in enumerate(req.on_time_s)}
         ctrl.options = dataclasses.replace(ctrl.options, deadline_s=wall_deadline_s)
+        # offset-free MPC: the satellite filter's disturbance estimate (3DOF table slope), if it has one
+        ctrl.set_disturbance(np.asarray(req.disturbance, float)[: 3 if v.dof == 6 else 2], req.disturbance_sigma)
         t0 = time.perf_counter()
         rec = ctrl.solve_request(req.k, req.x, committed)
         wall = time.perf_counter() - t0
@@ -478,7 +480,8 @@ class DaemonProcess:
         self.link["schedules_sent"] += 1
         self.put("solver", {"request_k": req.k, "k_start": s.k_start, "status": out.status, "ms": out.wall_ms,
                             "iterations": s.iterations, "cost": s.cost, "deadline_miss": out.deadline_miss,
-                            "mask": out.mask, "t_send": s.time_us * 1e-6})
+                            "mask": out.mask, "t_send": s.time_us * 1e-6,
+                            "disturbance": self.gs.ctrl.disturbance.tolist()})  # modelled a_d [m/s^2]
         self.put("plan", {"request_k": req.k, "k_start": s.k_start, "step_periods": s.step_periods,
                           "x_req": req.x.tolist(), "x_pred": out.x_pred.tolist(), "X": out.X.tolist(),
                           "U": s.u.tolist()})

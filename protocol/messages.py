@@ -165,6 +165,8 @@ class ScheduleRequest:
     """TFR_SCHEDULE_REQUEST (thesis 5.3): state at period k + on-times committed for k..k+c-1.
 
     on_time_s: array (c, n_thrusters) of valve on-times [s], quantised to 0.1 ms on the wire.
+    disturbance: the filter's constant inertial disturbance acceleration estimate (3,) [m/s^2]
+    (3DOF: x, y, 0), float32 on the wire; disturbance_sigma its 1-sigma per axis [m/s^2], 0: none.
     """
 
     time_us: int
@@ -174,6 +176,8 @@ class ScheduleRequest:
     on_time_s: np.ndarray
     failure_mask: int = 0
     mode: SatMode = SatMode.MPC
+    disturbance: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    disturbance_sigma: float = 0.0
 
     def to_message(self) -> Any:
         n = self.vehicle.n_thrusters
@@ -184,9 +188,13 @@ class ScheduleRequest:
             raise ValueError("on-times must be finite and within 0..6.5534 s")
         raw = [int(round(t / ON_TIME_UNIT_S)) for t in on.ravel()]
         raw += [ON_TIME_UNUSED] * (REQUEST_ON_TIME_SLOTS - len(raw))
+        d = np.zeros(3)
+        d[: np.size(self.disturbance)] = np.asarray(self.disturbance, float).reshape(-1)[:3]
+        if not (np.all(np.isfinite(d)) and np.isfinite(self.disturbance_sigma) and self.disturbance_sigma >= 0):
+            raise ValueError("disturbance must be finite and its sigma finite and >= 0")
         return dialect().MAVLink_tfr_schedule_request_message(
             self.time_us, self.k, _state_array(self.x, self.vehicle), raw, self.failure_mask,
-            int(self.vehicle), on.shape[0], n, int(self.mode))
+            int(self.vehicle), on.shape[0], n, int(self.mode), [float(a) for a in d], float(self.disturbance_sigma))
 
     @classmethod
     def from_message(cls, m: Any) -> ScheduleRequest:
@@ -204,7 +212,11 @@ class ScheduleRequest:
         if np.any(raw == ON_TIME_UNUSED):
             raise ValueError("request marks a committed on-time as unused")
         on = (raw * ON_TIME_UNIT_S).reshape(m.update_factor, m.n_thrusters)
-        return cls(m.time_us, m.k, v, x, on, m.failure_mask, SatMode(m.mode))
+        d = tuple(float(a) for a in m.disturbance)
+        sd = float(m.disturbance_sigma)
+        if not (np.all(np.isfinite(d)) and np.isfinite(sd) and sd >= 0):
+            d, sd = (0.0, 0.0, 0.0), 0.0  # an unusable estimate: none (the MPC models no disturbance)
+        return cls(m.time_us, m.k, v, x, on, m.failure_mask, SatMode(m.mode), d, sd)
 
 
 @dataclass(frozen=True)

@@ -137,7 +137,7 @@
       <field type="uint8_t" name="mode" enum="TFR_SAT_MODE">Satellite mode.</field>
     </message>
     <message id="43701" name="TFR_SCHEDULE_REQUEST">
-      <description>Request for a new schedule (satellite to ground, every c periods, thesis 5.3): the state at period k and the on-times the satellite has already committed for periods k..k+c-1, which the ground uses to propagate the state to k+c. Payload 166 bytes.</description>
+      <description>Request for a new schedule (satellite to ground, every c periods, thesis 5.3): the state at period k and the on-times the satellite has already committed for periods k..k+c-1, which the ground uses to propagate the state to k+c, and the filter's disturbance estimate (extension fields). Payload 182 bytes.</description>
       <field type="uint64_t" name="time_us" units="us">Sim time of the state estimate, us since run start.</field>
       <field type="uint32_t" name="k">Period index of the state; the answer must start at k + update_factor.</field>
       <field type="float[13]" name="x">State vector at period k, layout as TFR_STATE_ESTIMATE.x. NaN in a used entry: not estimated (ground refuses to solve).</field>
@@ -147,6 +147,9 @@
       <field type="uint8_t" name="update_factor">Update factor c: number of periods covered by on_time; 0..48/n_thrusters (4 for 6DOF, 8 for 3DOF).</field>
       <field type="uint8_t" name="n_thrusters">Thrusters per period in on_time: 12 (6DOF) or 6 (3DOF).</field>
       <field type="uint8_t" name="mode" enum="TFR_SAT_MODE">Satellite mode.</field>
+      <extensions/>
+      <field type="float[3]" name="disturbance" units="m/s/s">The on-board filter's estimate of a constant inertial disturbance acceleration (3DOF: the table slope; axes x, y, [z]), which the ground's MPC models as a known force (offset-free MPC). 0 in every entry (or absent): none estimated.</field>
+      <field type="float" name="disturbance_sigma" units="m/s/s">1-sigma of each axis of disturbance (the filter's covariance); 0 or absent: no disturbance state, the ground ignores disturbance.</field>
     </message>
     <message id="43702" name="TFR_SCHEDULE">
       <description>One part of a thruster schedule (ground to satellite). A schedule is n_steps piecewise-constant control steps of step_periods periods each, starting at period k_start (= request k + c). Values are step-major: step s, channel j is u[(s - first_step)*n_channels + j] for s in first_step..first_step+steps_in_part-1, with steps_in_part = min(48 / n_channels, n_steps - first_step); the rest NaN. A schedule with more than 48 values is split into part_count parts (part_index 0..part_count-1) that repeat all metadata; the satellite uses it only when every part arrived, identical metadata, before k_start. Payload 231 bytes.</description>

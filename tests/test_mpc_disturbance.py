@@ -117,3 +117,77 @@ def test_3dof_thr5_truth_errors_without_prediction_fails():
 def test_3dof_thr5_truth_errors_with_prediction_completes():
     s = _mpc3(failed=(5,), seed=0).summary
     assert s["completed"], s
+
+
+def test_request_carries_the_filters_disturbance_to_the_ground_model():
+    """TFR_SCHEDULE_REQUEST's extension fields: the satellite filter's estimate and sigma, packed to an
+    unsigned MAVLink 2 frame and parsed back (float32), reach the ground station's MPC, which then
+    models it (significant: 1.4e-4 / 1e-5 m/s^2 is 14 sigma); a request without a disturbance state
+    (sigma 0, e.g. an older satellite or 6DOF) leaves the model without one."""
+    from groundstation.daemon import GroundStation
+    from protocol.mavlink import FrameEncoder, FrameParser
+    from protocol.messages import ScheduleRequest
+    from protocol.messages import Vehicle as WV
+
+    def wire(m):
+        good, bad = FrameParser(None).parse(FrameEncoder(1, 1, None).encode(m, 0.0))
+        assert not bad
+        return ScheduleRequest.from_message(good[0].msg)
+
+    v = load_vehicle("3dof")
+    x0 = np.array([0.1, 0.1, 0, 0, 0, 0.0])
+    d = (1.4e-4, 1.3e-4, 0.0)
+    req = wire(ScheduleRequest(0, 0, WV.THREEDOF, x0, np.zeros((2, 6)), 0, disturbance=d,
+                               disturbance_sigma=1e-5).to_message())
+    assert np.allclose(req.disturbance, d, rtol=1e-7) and req.disturbance_sigma == pytest.approx(1e-5, rel=1e-7)
+    gs = GroundStation(v, maneuver(3)[1])
+    assert gs.handle_request(req, 0.0) is not None
+    assert np.allclose(gs.ctrl.disturbance, d[:2], rtol=1e-7)
+    gs2 = GroundStation(v, maneuver(3)[1])
+    gs2.handle_request(wire(ScheduleRequest(0, 0, WV.THREEDOF, x0, np.zeros((2, 6))).to_message()), 0.0)
+    assert np.all(gs2.ctrl.disturbance == 0)
+
+
+def test_twin_request_carries_its_filters_disturbance():
+    """The Python twin (satellite_fw/emulated) on a coasting table with the slope: its TFR_SCHEDULE_REQUEST
+    carries its filter's disturbance estimate and sigma (float32 on the wire)."""
+    from satellite_fw.emulated.loop import Sample, SatelliteConfig, SatelliteLoop
+
+    v = load_vehicle("3dof")
+    plant = Plant(v, maneuver(3)[0], PlantConfig(seed=2, noise=True, truth_errors=True))
+    loop = SatelliteLoop(v, SatelliteConfig(update_factor=2))
+    m, reqs = plant.measure(), []
+    for k in range(40):
+        out = loop.step(k, float(k), Sample(m.position, m.attitude, m.rate, m.gyro, m.fix), 0)
+        reqs += [(r, loop.est.disturbance, loop.est.disturbance_sigma) for r in out.messages
+                 if r.get_type() == "TFR_SCHEDULE_REQUEST"]
+        m = plant.step(np.zeros(v.n_thrusters)).measurement
+    assert len(reqs) == 20
+    last, d, sd = reqs[-1]
+    assert np.linalg.norm(d) > 1e-4 and sd > 0  # the slope has been estimated
+    assert list(last.disturbance) == [*d, 0.0] and last.disturbance_sigma == sd
+
+
+def test_hil_firmware_sends_the_disturbance_and_the_ground_models_it(tmp_path):
+    """The HIL loop with the C firmware, 3DOF realistic (noise, truth errors, slope), thruster 3 failed,
+    40 s lockstep: the disturbance the ground's MPC modelled at the last solve (tfr/gs/solver in the
+    timeline) is the plant's slope within 30 % (a ground that got none models 0; measured 17 % at 36 s,
+    the estimate still carrying the maneuver's thrust errors)."""
+    import json
+    import os
+    from dataclasses import replace
+
+    from testbed.hil import scenario as scn
+    from testbed.hil.orchestrator import FIRMWARE_BIN, run_hil
+
+    assert os.access(FIRMWARE_BIN, os.X_OK), "the set-up builds the firmware"
+    sc = replace(scn.load(scn.SCENARIO_DIR / "3dof_thr5.toml"), duration_s=40.0,
+                 failures=(scn.FailureSpec(3),))
+    assert sc.noise and sc.truth_errors
+    run_hil(replace(sc, satellite=replace(sc.satellite, kind="firmware")), tmp_path)
+    with open(tmp_path / "timeline.jsonl") as f:
+        sol = [d for d in map(json.loads, f) if d.get("key") == "tfr/gs/solver"]
+    d = np.array(sol[-1]["disturbance"])
+    v = load_vehicle("3dof")
+    a = _slope_accel(Plant(v, maneuver(3)[0], PlantConfig(seed=sc.seed, truth_errors=True)))
+    assert np.linalg.norm(d - a) <= 0.3 * np.linalg.norm(a), (d, a)

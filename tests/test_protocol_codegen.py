@@ -13,7 +13,7 @@ EXPECTED_PAYLOAD = {
     "HEARTBEAT": 9,                     # MAVLink common spec
     "STATUSTEXT": 54,                   # 1 + 50 + extensions 2 + 1
     "TFR_STATE_ESTIMATE": 8 + 4 + 13 * 4 + 4 + 2 + 1 + 1,                          # 72
-    "TFR_SCHEDULE_REQUEST": 8 + 4 + 13 * 4 + 48 * 2 + 2 + 1 + 1 + 1 + 1,           # 166
+    "TFR_SCHEDULE_REQUEST": 8 + 4 + 13 * 4 + 48 * 2 + 2 + 1 + 1 + 1 + 1 + 3 * 4 + 4,  # 166 + extensions 16
     "TFR_SCHEDULE": 8 + 4 * 3 + 4 + 4 + 48 * 4 + 2 + 9,                             # 231
     "TFR_SCHEDULE_ACK": 8 + 4 * 4 + 3,                                              # 27
     "TFR_THRUSTER_HEALTH": 8 + 4 + 12 * 4 + 12 * 4 + 12 * 4 + 2 + 2 + 12 + 1 + 12 + 12 * 4,  # 233

@@ -241,8 +241,10 @@ class SatelliteLoop:
         self.commit_end = k + self.c
         on_rep = np.array([c if c is not None else np.zeros(v.n_thrusters)
                            for c in (self.committed[j] for j in range(k, k + self.c))])
+        d = np.zeros(3)
+        d[: self.est.disturbance.size] = self.est.disturbance  # 2 (3DOF) or 3 axes
         msgs.append(ScheduleRequest(round(t * 1e6), k, self.wire, x, on_rep, mask_bits(self.failed),
-                                    self.mode).to_message())
+                                    self.mode, tuple(d), self.est.disturbance_sigma).to_message())
         self.stats["requests"] += 1
 
     def _onboard_on_times(self, k: int, t: float, x: np.ndarray) -> np.ndarray:

@@ -229,7 +229,9 @@ static void step_commit(struct loop *l, const struct loop_in *in, struct loop_ou
         mavlink_tfr_schedule_request_t *r = &m->u.req;
         r->time_us = time_us(in->t);
         r->k = (uint32_t)k;
-        pad_state(v, x, r->x);
+        float xs[TFR_STATE_MAX]; /* packed struct: no pointer to its members */
+        pad_state(v, x, xs);
+        memcpy(r->x, xs, sizeof xs);
         for (int s = 0; s < TFR_REQUEST_ON_TIME_SLOTS; s++) r->on_time[s] = UINT16_MAX;
         for (int j = 0; j < l->c; j++)
             for (int i = 0; i < n; i++) r->on_time[j * n + i] = (uint16_t)nearbyint(l->committed[j][i] / ON_TIME_UNIT_S);
@@ -238,6 +240,10 @@ static void step_commit(struct loop *l, const struct loop_in *in, struct loop_ou
         r->update_factor = (uint8_t)l->c;
         r->n_thrusters = (uint8_t)n;
         r->mode = l->mode;
+        double d[3] = {0.0, 0.0, 0.0};
+        estimator_disturbance(&l->est, d);
+        for (int i = 0; i < 3; i++) r->disturbance[i] = (float)d[i];
+        r->disturbance_sigma = (float)(l->est.dist ? sqrt(l->est.P[2][2]) : 0.0);
     }
     l->stats.requests++;
 }
