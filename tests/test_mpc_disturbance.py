@@ -169,10 +169,10 @@ def test_twin_request_carries_its_filters_disturbance():
 
 
 def test_hil_firmware_sends_the_disturbance_and_the_ground_models_it(tmp_path):
-    """The HIL loop with the C firmware, 3DOF realistic (noise, truth errors, slope), thruster 3 failed,
-    40 s lockstep: the disturbance the ground's MPC modelled at the last solve (tfr/gs/solver in the
-    timeline) is the plant's slope within 30 % (a ground that got none models 0; measured 17 % at 36 s,
-    the estimate still carrying the maneuver's thrust errors)."""
+    """The HIL loop with the C firmware, 3DOF realistic (noise, truth errors, slope), no failure, 50 s
+    lockstep: the disturbance the ground's MPC modelled at the last solve (tfr/gs/solver in the
+    timeline) is the plant's slope within 20 % (a ground that got none models 0; offline, the same
+    case latches the estimate at 24 s and is within 5 % at 48 s)."""
     import json
     import os
     from dataclasses import replace
@@ -181,8 +181,7 @@ def test_hil_firmware_sends_the_disturbance_and_the_ground_models_it(tmp_path):
     from testbed.hil.orchestrator import FIRMWARE_BIN, run_hil
 
     assert os.access(FIRMWARE_BIN, os.X_OK), "the set-up builds the firmware"
-    sc = replace(scn.load(scn.SCENARIO_DIR / "3dof_thr5.toml"), duration_s=40.0,
-                 failures=(scn.FailureSpec(3),))
+    sc = replace(scn.load(scn.SCENARIO_DIR / "3dof_thr5.toml"), duration_s=50.0, failures=())
     assert sc.noise and sc.truth_errors
     run_hil(replace(sc, satellite=replace(sc.satellite, kind="firmware")), tmp_path)
     with open(tmp_path / "timeline.jsonl") as f:
@@ -190,4 +189,4 @@ def test_hil_firmware_sends_the_disturbance_and_the_ground_models_it(tmp_path):
     d = np.array(sol[-1]["disturbance"])
     v = load_vehicle("3dof")
     a = _slope_accel(Plant(v, maneuver(3)[0], PlantConfig(seed=sc.seed, truth_errors=True)))
-    assert np.linalg.norm(d - a) <= 0.3 * np.linalg.norm(a), (d, a)
+    assert np.linalg.norm(d - a) <= 0.2 * np.linalg.norm(a), (d, a)
