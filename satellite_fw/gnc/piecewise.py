@@ -482,6 +482,13 @@ class PiecewiseController:
                                 and e[2] <= band.speed_m_s and e[3] <= band.rate_deg_s)
             if self.nulling:
                 self.leg_log.append((float(t), -1, "null rates"))
+        # ... and when a translation ends (on its bidirectional axes) farther than the band from its
+        # target, the error along the others is left for a new plan from here
+        leg, nf = self.plan.legs[self.i], self._nf
+        if (not self.nulling and leg.kind is LegKind.TRANSLATE and self.i < len(self.plan.legs) - 1
+                and self._leg_done(x) and np.linalg.norm(x[0:nf] - leg.x_ref[0:nf]) > Tolerances().position_m):
+            self.nulling = True
+            self.leg_log.append((float(t), -1, "null rates"))
         if self.nulling:
             f = self._null_step(t, x)
             if f is not None:

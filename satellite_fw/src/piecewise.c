@@ -549,6 +549,13 @@ int piecewise_step(struct piecewise *pw, int64_t k, double t, const double *x, d
         pw->nulling = !(pe <= tfr_gnc.band_position_m && ae <= tfr_gnc.band_attitude_deg &&
                         sp <= tfr_gnc.band_speed_m_s && rt <= tfr_gnc.band_rate_deg_s);
     }
+    /* ... and when a translation ends farther than the band from its target, re-plan from there */
+    const struct pw_leg *cur = &pw->plan.legs[pw->leg];
+    if (!pw->nulling && cur->kind == PW_TRANSLATE && pw->leg < pw->plan.n_legs - 1 && leg_done(pw, x)) {
+        double e2 = 0.0;
+        for (int i = 0; i < v->n_axes; i++) e2 += (x[i] - cur->x_ref[i]) * (x[i] - cur->x_ref[i]);
+        if (sqrt(e2) > tfr_gnc.band_position_m) pw->nulling = true;
+    }
     if (pw->nulling && null_step(pw, t, x, f) == 0) return 0;
     /* Leg logic: advance one leg per period; the PD loops resample against the new reference. */
     if (pw->leg < pw->plan.n_legs - 1 && leg_done(pw, x)) {
