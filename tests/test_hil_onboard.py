@@ -89,3 +89,16 @@ def test_commanded_safe_mode_holds_the_pose_and_hands_back_to_the_mpc(tmp_path, 
     assert np.linalg.norm(X[k_mpc, 0:3] - X[k_safe, 0:3]) <= 0.05
     assert np.linalg.norm(X[k_mpc, 3:6]) <= 0.005
     assert res["completed"], res
+
+
+def test_mpc_to_piecewise_switch_keeps_control_and_completes(tmp_path):
+    """Issue 14: the ground MPC flies, at 20 s a scenario event selects the on-board piecewise planner
+    (scenarios/mpc_to_piecewise.toml, noise and truth errors on, as every scenario). The satellite is
+    then 0.2 m off, tumbling at several deg/s: the planner nulls the rates, re-plans from there and
+    completes (SPEC 5, within the 300 s run), the firmware never opening thruster 9 once switched."""
+    root = Path(__file__).resolve().parents[1]
+    sc = scn.load(root / "scenarios" / "mpc_to_piecewise.toml")
+    assert sc.noise and sc.truth_errors
+    s = run_hil(replace(sc, satellite=replace(sc.satellite, kind="firmware")), tmp_path / "fw")
+    assert s["completed"], s
+    assert s["failed_thruster_commands"]["controller_raw_periods"] == 0
