@@ -293,7 +293,12 @@ def test_variants_thesis_exact_and_tuned_windowed():
         assert th.options.near_goal_band is None
         tu = make_mpc(v, v.mask([]), x_ref, SimpleNamespace())
         assert tu.problem.actuation is Actuation.WINDOWED
-        assert tu.options.near_goal_band == (0.05, 5.0, 0.005, 0.5)  # SPEC sect. 5
+        band = (0.05, 5.0, 0.005, 0.5)  # SPEC sect. 5
+        if v.dof == 3:
+            assert tu.options.near_goal_band == band
+        else:  # the 6DOF hold: entered in the band (attitude, rate up to 2x), left beyond 2x
+            assert tu.options.near_goal_band == (0.05, 10.0, 0.005, 1.0)
+            assert tu.options.near_goal_exit == tuple(2.0 * b for b in band)
         with pytest.raises(ValueError, match="mpc_variant"):
             make_mpc(v, v.mask([]), x_ref, SimpleNamespace(mpc_variant="fast"))
 
@@ -347,3 +352,43 @@ def test_6dof_exact_second_order_term_matches_fd(windowed):
     z = rng.uniform(-1, 1, 30)
     W = rng.normal(size=(5, 12))
     _check_weighted_hessian(mdl, z, W)
+
+
+def test_6dof_hold_mode_hysteresis_and_deadband():
+    """The tuned 6DOF MPC's hold mode (MPCController.solve_at): entered when the state is inside
+    near_goal_band, kept while it stays inside near_goal_exit (a state between the two bands
+    does not enter it from outside), left beyond near_goal_exit; in it the position reference is
+    the state's position clipped to the dead-band box around the goal."""
+    from types import SimpleNamespace
+
+    from groundstation.mpc.controller import make_mpc
+    from groundstation.mpc.problem import TerminalKind
+
+    v = load_vehicle("6dof")
+    x_ref = np.zeros(13)
+    x_ref[9] = 1.0
+
+    def state(dx):  # at rest, position error dx [m] along x, goal attitude
+        x = x_ref.copy()
+        x[0] = dx
+        return x
+    ctrl = make_mpc(v, v.mask([9]), x_ref, SimpleNamespace())
+    enter, leave = ctrl.options.near_goal_band[0], ctrl.options.near_goal_exit[0]
+    between = 0.5 * (enter + leave)
+    seen = []
+    orig = ctrl._near_problem().solve
+
+    def spy(x0, ref, **kw):
+        seen.append(ref.copy())
+        return orig(x0, ref, **kw)
+    object.__setattr__(ctrl._near, "solve", spy)  # a frozen dataclass: record the hold's references
+    ctrl.solve_at(0, state(between))
+    assert not ctrl.hold and not seen            # outside the entry band: full terminal
+    ctrl.solve_at(4, state(0.5 * enter))
+    assert ctrl.hold and ctrl._near.terminal is TerminalKind.VELOCITY
+    d = ctrl.options.hold_deadband_m
+    assert seen[-1][0] == pytest.approx(d)       # 25 mm error, 10 mm box: reference at +d
+    ctrl.solve_at(8, state(between))
+    assert ctrl.hold                             # between the bands: kept (hysteresis)
+    ctrl.solve_at(12, state(1.5 * leave))
+    assert not ctrl.hold                         # beyond the exit band: left

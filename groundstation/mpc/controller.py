@@ -34,8 +34,14 @@ class MPCControllerOptions:
     compensation on. deadline_s : wall-clock budget per solve [s]; None = no
     deadline (offline runs stay deterministic; the SQP's iteration caps bound
     the work). The daemon sets it to what the link delay affords.
-    near_goal_band : errors [m, deg, m/s, deg/s] inside which the solve uses the
-    velocity-only terminal constraint (TerminalKind.VELOCITY).
+    near_goal_band : errors [m, deg, m/s, deg/s] of the (delay-predicted) state inside which
+    the controller enters its hold mode: the near-goal terminal constraint
+    (``near_goal_terminal``), with ``hold_Q`` and the position dead-band.
+    near_goal_exit : errors [m, deg, m/s, deg/s] the state must leave before the hold mode is
+    left again (hysteresis; None = the entry band). hold_Q : (ne,) state weights of the hold
+    mode (None = the problem's Q). hold_deadband_m : half-width [m] of a box around the goal
+    position inside which the hold does not pull the position (its reference is the predicted
+    position clipped to the box, per axis); 0 = none.
     disturbance : offset-free MPC: the constant inertial disturbance acceleration
     given by ``set_disturbance`` [m/s^2] (the on-board filter's estimate, e.g. of the
     3DOF table slope) enters the delay predictor and the prediction model as the
@@ -48,6 +54,9 @@ class MPCControllerOptions:
     near_goal_band: tuple[float, float, float, float] | None = None
     disturbance: bool = False
     near_goal_terminal: str = "velocity"
+    near_goal_exit: tuple[float, float, float, float] | None = None
+    hold_Q: tuple[float, ...] | None = None
+    hold_deadband_m: float = 0.0
 
 
 @dataclass
@@ -78,6 +87,7 @@ class MPCController:
         self._schedule: dict[int, np.ndarray] = {}
         self._prev: np.ndarray | None = None
         self.records: list[SolveRecord] = []
+        self.hold = False
         self.variant: str | None = None          # set by make_mpc / the daemon (run summaries)
         self.max_iter: int | None = None         # set by make_mpc with an iteration cap (capped_iterations)
         self._h = problem.period
@@ -191,9 +201,25 @@ class MPCController:
         N = o.delay_periods
         x = np.asarray(x, float)
         x0 = self._predict(k, x, N) if (o.prediction and N > 0) else x
-        if o.near_goal_band is not None and self._inside(x0, o.near_goal_band):
-            pr = self._near_problem()
-        res = pr.solve(x0, self.x_ref, warm_start=self._warm_start(), deadline=o.deadline_s)
+        if o.near_goal_band is not None:
+            # hold mode with hysteresis: entered inside near_goal_band, left only outside
+            # near_goal_exit, so estimate noise at the band edge does not toggle the terminal
+            # constraint (with all 12 components forced to 0 the MPC re-rotates through the
+            # failed axis to null mm errors: measured, issue 13)
+            exit_band = o.near_goal_band if o.near_goal_exit is None else o.near_goal_exit
+            self.hold = self._inside(x0, o.near_goal_band) or (self.hold and self._inside(x0, exit_band))
+            if self.hold:
+                pr = self._near_problem()
+        else:
+            self.hold = False
+        ref = self.x_ref
+        if self.hold and o.hold_deadband_m > 0:
+            # position dead-band: r_ref = r_goal + clip(r - r_goal, -d, d) per axis, so position
+            # errors below d (estimate noise, drift) are not chased; beyond d only the excess is
+            n = 3 if pr.vehicle.dof == 6 else 2
+            ref = ref.copy()
+            ref[0:n] = self.x_ref[0:n] + np.clip(x0[0:n] - self.x_ref[0:n], -o.hold_deadband_m, o.hold_deadband_m)
+        res = pr.solve(x0, ref, warm_start=self._warm_start(), deadline=o.deadline_s)
         self._prev = res.U
         k0 = k + N
         s = pr.step_periods
@@ -217,12 +243,17 @@ class MPCController:
         pr, near = self._problems()
         if pr is not self.problem:
             if near is None:
-                near = dataclasses.replace(pr, terminal=TerminalKind(self.options.near_goal_terminal))
+                near = dataclasses.replace(pr, terminal=TerminalKind(self.options.near_goal_terminal),
+                                           **self._hold_kw())
                 self._dist_problems = (*self._dist_problems[:2], near)
             return near
         if getattr(self, "_near", None) is None:
-            self._near = dataclasses.replace(self.problem, terminal=TerminalKind(self.options.near_goal_terminal))
+            self._near = dataclasses.replace(self.problem, terminal=TerminalKind(self.options.near_goal_terminal),
+                                             **self._hold_kw())
         return self._near
+
+    def _hold_kw(self) -> dict:
+        return {} if self.options.hold_Q is None else {"Q": np.asarray(self.options.hold_Q, float)}
 
     def _inside(self, x: np.ndarray, band) -> bool:
         return all(e <= b for e, b in zip(errors(self.problem.vehicle.dof, x, self.x_ref), band, strict=True))
@@ -321,6 +352,7 @@ def variant_settings(vehicle, variant: str = "tuned") -> tuple[dict, dict]:
     pov = {"actuation": Actuation.WINDOWED, "feas_tol": TUNED_FEAS_TOL}
     if vehicle.dof == 6:
         pov.update(Q=TUNED_WEIGHTS_6DOF["Q"].copy(), R=TUNED_WEIGHTS_6DOF["R"].copy())
+        return pov, {**HOLD_6DOF, "disturbance": True}
     return pov, {"near_goal_band": COMPLETION_TOL, "disturbance": True}
 
 
@@ -348,6 +380,28 @@ TUNED_FEAS_TOL = 1e-3
 TUNED_WEIGHTS_6DOF = {
     "Q": np.array([10.0] * 3 + [300.0] * 3 + [30.0] * 3 + [100.0] * 3),
     "R": np.full(6, 3.0e4),
+}
+
+
+# 6DOF hold mode of the "tuned" variant (issue 13: noise and truth errors).  Measured with
+# noise + truth errors, --estimator kf, thr 9, delay 4: with the terminal kind switched on the
+# completion band itself the MPC toggled at the band edge (a predicted rate of 0.53 deg/s ->
+# all 12 components forced to 0 -> a re-rotation at 1-2 deg/s through the failed axis -> out
+# of the band again), and inside it Q_r = 10 against R = 3e4 gave a position loop of period
+# ~100 s (LQR omega = (Q/(R m^2))^1/4 = 0.065 rad/s), so errors drifted to the 50 mm edge.
+# So: enter the hold in the band with attitude and rate up to twice theirs (the all-components
+# terminal near the goal, re-rotating to null attitude, was the slow end of the approach:
+# median completion 59 s entering at the band, 52 s at this one, seeds 0-9, failure announced;
+# entering at (2, 4, 2, 4) x the band gave 48 s but 46 s noise-free with delay 4, against
+# 38 s here and 39 s before); leave it only beyond twice the band (hysteresis); in it
+# Q_r x 10 (omega ~0.12 rad/s) and Q_w x 30 (planned rates stay well under the 0.5 deg/s
+# limit; x 100 on Q_w with x 3 on Q_v and Q_att was worse, 177 s median over seeds 0-5), and a
+# 10 mm position dead-band (fuel 1.87 -> 1.80 % at equal completion, seeds 0-5).
+HOLD_6DOF = {
+    "near_goal_band": tuple(np.array(COMPLETION_TOL) * (1.0, 2.0, 1.0, 2.0)),
+    "near_goal_exit": tuple(np.array(COMPLETION_TOL) * 2.0),
+    "hold_Q": tuple(TUNED_WEIGHTS_6DOF["Q"] * np.array([10.0] * 3 + [1.0] * 6 + [30.0] * 3)),
+    "hold_deadband_m": 0.01,
 }
 
 
