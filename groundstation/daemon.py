@@ -317,7 +317,8 @@ class GroundStation:
 # ====================================================================== process
 class DaemonProcess:
     def __init__(self, gs: GroundStation, endpoint, session, state_file: Path | None, trigger: str,
-                 period: float, controller: str = "mpc", x_start: np.ndarray | None = None):
+                 period: float, controller: str = "mpc", x_start: np.ndarray | None = None,
+                 scheduled: list[dict] | None = None):
         self.gs, self.ep, self.z = gs, endpoint, session
         self.cmd = CommandSender(int(gs.wire))
         self.x_start = gs.x_ref if x_start is None else np.asarray(x_start, float)
@@ -327,6 +328,11 @@ class DaemonProcess:
         self.trigger = trigger
         self.silent = False  # mode "silent": no schedules, no heartbeats (the satellite's failsafe takes over)
         self.k_phase: int | None = None  # the last phase handled
+        # scenario controller switches [{"at_s", "controller"}], executed here at the first phase k with
+        # k T >= at_s, so a lockstep run is deterministic (a restarted ground skips those already due)
+        self.scheduled = sorted(scheduled or [], key=lambda e: e["at_s"])
+        for e in self.scheduled:
+            controller_by_name(e["controller"])  # a bad name: ValueError before any socket is used
         self.T = period
         self.q: queue.Queue = queue.Queue()
         self.subs = []
@@ -405,7 +411,9 @@ class DaemonProcess:
         from protocol.bus import KEY_SYNC
 
         t_phase = k * self.T
+        first = self.k_phase is None
         self.k_phase = k
+        self._scheduled_commands(k, t_phase, first)
         for r in self.ep.poll(t_phase):
             self.link["received"] += 1
             name = r.msg.get_type()
@@ -425,6 +433,17 @@ class DaemonProcess:
         if k % 5 == 0:
             self.put("link", {"k": k, **self.link})
         self.z.put(KEY_SYNC.format(who="ground"), json.dumps({"k": k}).encode())
+
+    def _scheduled_commands(self, k: int, t_phase: float, first: bool) -> None:
+        """Scenario switches due at phase k (k T >= at_s) become this phase's wanted controller; at a
+        (re)start the ones already past are dropped, not replayed."""
+        while self.scheduled and self.scheduled[0]["at_s"] <= t_phase + 1e-9:
+            e = self.scheduled.pop(0)
+            if first and e["at_s"] <= t_phase - self.T + 1e-9:
+                continue
+            self.want = controller_by_name(e["controller"]).name
+            self.put("event", {"type": "scheduled-command", "what": "controller", "controller": e["controller"],
+                               "at_s": e["at_s"], "k": k})
 
     def _handle(self, m, t_phase: float) -> None:
         """Decode and act on one verified frame; ValueError on a frame that does not decode."""
@@ -499,6 +518,24 @@ class DaemonProcess:
                 self.phase(int(d["k"]))
 
 
+def _scheduled_arg(s: str) -> list[dict]:
+    """--scheduled: a JSON list of {"at_s": finite s >= 0, "controller": a TFR_CONTROLLER name}."""
+    try:
+        v = json.loads(s)
+        if not isinstance(v, list):
+            raise ValueError("a JSON list expected")
+        for e in v:
+            if not isinstance(e, dict) or set(e) != {"at_s", "controller"}:
+                raise ValueError(f"each entry must be {{\"at_s\", \"controller\"}}, got {e!r}")
+            at = e["at_s"]
+            if isinstance(at, bool) or not isinstance(at, int | float) or not math.isfinite(at) or at < 0:
+                raise ValueError(f"at_s must be a finite number >= 0 [s], got {at!r}")
+            controller_by_name(str(e["controller"]))
+        return [{"at_s": float(e["at_s"]), "controller": str(e["controller"])} for e in v]
+    except ValueError as err:  # json.JSONDecodeError is a ValueError
+        raise argparse.ArgumentTypeError(str(err)) from None
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from sim_plant.vehicle import parse_thruster_ids as _ids
 
@@ -533,6 +570,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trigger", choices=["relay", "clock"], default="relay",
                    help="phase source: the link relay's sync (HIL run) or the plant clock (direct link)")
     p.add_argument("--state", type=Path, help="warm-start / counters file (restart safety)")
+    p.add_argument("--scheduled", type=_scheduled_arg, default=[], metavar="JSON",
+                   help='scenario controller switches, e.g. \'[{"at_s": 20.0, "controller": "piecewise"}]\': '
+                        "sent at the first phase at or after at_s")
     p.add_argument("--out", type=Path)
     p.add_argument("--ready-file", type=Path)
 
@@ -563,7 +603,7 @@ def run_from_args(a) -> int:
                          peer=None if a.mav else ("127.0.0.1", a.mav_peer), tlog=tlog, conn=a.mav)
     z = open_zenoh(a.zenoh_connect, a.zenoh_listen)
     x_start = maneuver(v.dof)[0] if a.start is None else rest_state(v.dof, a.start)
-    proc = DaemonProcess(gs, ep, z, a.state, a.trigger, v.period, a.controller, x_start)
+    proc = DaemonProcess(gs, ep, z, a.state, a.trigger, v.period, a.controller, x_start, a.scheduled)
     token = None
     try:
         proc.subscribe()

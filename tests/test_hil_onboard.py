@@ -69,26 +69,28 @@ def _acks(out_dir) -> list[dict]:
             if r.get("key") == "tfr/gs/command"]
 
 
-@pytest.mark.parametrize("satellite", ["firmware", "emulated"])
-def test_commanded_safe_mode_holds_the_pose_and_hands_back_to_the_mpc(tmp_path, satellite):
+def test_commanded_safe_mode_holds_the_pose_and_hands_back_to_the_mpc(tmp_path):
     """scenarios/commanded_safe.toml: safe mode commanded at 20 s (TFR_CONTROLLER_SAFE), the MPC at
-    40 s. The satellite acks both, flies its fallback safe mode in between (no ground schedule executed:
-    every period between the two acks is a safe period) and holds its pose: at the hand-back it is
-    inside the SPEC 5 band's position (0.05 m) and speed (0.005 m/s) tolerances of the pose at entry.
-    The MPC then completes the maneuver."""
+    40 s. The ground sends each switch at the phase it is due (k = 20, 40); the relay forwards it at its
+    next phase, so the satellite applies it at k + 2 (22, 42) and acks it. It flies its fallback safe
+    mode in between (every period between the two acks is a safe period, no ground schedule) and holds
+    its pose: at the hand-back it is inside the SPEC 5 band's position (0.05 m) and speed (0.005 m/s)
+    tolerances of the pose at entry. The MPC then completes the maneuver. Firmware and twin fly the
+    same lockstep run bit for bit."""
     sc = scn.ideal(scn.load(Path(__file__).parents[1] / "scenarios" / "commanded_safe.toml"))
-    sc = replace(sc, satellite=replace(sc.satellite, kind=satellite))
-    res = run_hil(sc, tmp_path)
-    acks = _acks(tmp_path)
-    assert [(a["controller"], a["result"]) for a in acks] == [("SAFE", "ACCEPTED"), ("MPC", "ACCEPTED")]
-    k_safe, k_mpc = acks[0]["k_apply"], acks[1]["k_apply"]
-    assert 20 <= k_safe < 25 and 40 <= k_mpc < 45  # the next boundaries the link can reach
-    sat = json.loads((tmp_path / "satellite.json").read_text())["stats"]
-    assert sat["safe_entries"] == 1 and sat["safe_periods"] == k_mpc - k_safe and sat["commands_refused"] == 0
-    X = np.load(tmp_path / "truth.npz")["X"]
-    assert np.linalg.norm(X[k_mpc, 0:3] - X[k_safe, 0:3]) <= 0.05
-    assert np.linalg.norm(X[k_mpc, 3:6]) <= 0.005
-    assert res["completed"], res
+    X = {}
+    for sat in ("firmware", "emulated"):
+        res = run_hil(replace(sc, satellite=replace(sc.satellite, kind=sat)), tmp_path / sat)
+        acks = _acks(tmp_path / sat)
+        assert [(a["controller"], a["result"], a["k_apply"]) for a in acks] == [("SAFE", "ACCEPTED", 22),
+                                                                              ("MPC", "ACCEPTED", 42)]
+        st = json.loads((tmp_path / sat / "satellite.json").read_text())["stats"]
+        assert st["safe_entries"] == 1 and st["safe_periods"] == 20 and st["commands_refused"] == 0
+        X[sat] = np.load(tmp_path / sat / "truth.npz")["X"]
+        assert np.linalg.norm(X[sat][42, 0:3] - X[sat][22, 0:3]) <= 0.05
+        assert np.linalg.norm(X[sat][42, 3:6]) <= 0.005
+        assert res["completed"], res
+    assert np.array_equal(X["firmware"], X["emulated"])
 
 
 def test_mpc_to_piecewise_switch_keeps_control_and_completes(tmp_path):

@@ -163,8 +163,26 @@ def test_scenario_controller_names_are_checked():
     assert ok.events[0].controller == "piecewise"
 
 
-@pytest.mark.parametrize("argv", [["run", "--controller", "pd-fancy"],
-                                  ["groundstation", "--controller", "pd-fancy", "--mav-peer", "9", "--key", "k"]])
+_GS = ["groundstation", "--mav-peer", "9", "--key", "k"]
+
+
+@pytest.mark.parametrize(("sched", "msg"), [
+    ('[{"at_s": 20, "controller": "pd-fancy"}]', "unknown controller 'pd-fancy'"),
+    ('[{"at_s": -5, "controller": "safe"}]', "at_s must be a finite number"),
+    ('[{"at_s": NaN, "controller": "safe"}]', "at_s must be a finite number"),
+    ('[{"at_s": 1, "controller": "safe", "x": 1}]', "each entry must be"),
+    ('{"at_s": 1}', "a JSON list expected"),
+    ("[{", "--scheduled")])
+def test_bad_scheduled_switches_exit_2_with_one_line(sched, msg):
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "testbed.cli", *_GS, "--scheduled", sched], capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 2 and msg in r.stderr.splitlines()[-1] and "Traceback" not in r.stderr, r
+
+
+@pytest.mark.parametrize("argv", [["run", "--controller", "pd-fancy"], [*_GS, "--controller", "pd-fancy"]])
 def test_unknown_controller_on_the_command_line_exits_2_with_one_line(argv):
     import subprocess
     import sys

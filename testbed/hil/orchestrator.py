@@ -353,6 +353,8 @@ def _ground_argv(sc: Scenario, out: Path, v, x0, x_ref, port: int, mav_peer: int
             "--ready-file", str(out / "ground.ready")]
     argv += ["--signing-epoch", repr(epoch)] if epoch is not None else []
     argv += ["--no-prediction"] * (not sc.controller.prediction)
+    switches = [{"at_s": ev.at_s, "controller": ev.controller} for ev in sc.events if ev.type == "controller"]
+    argv += ["--scheduled", json.dumps(switches)] if switches else []
     argv += ["--realtime-factor", str(factor)] if factor else []
     if sc.controller.name != "mpc":  # flown on board: the ground commands mask, target (and start), controller
         argv += ["--controller", sc.controller.name, "--start=" + ",".join(repr(float(x)) for x in x0[:n])]
@@ -375,13 +377,14 @@ def _satellite_args(sc: Scenario, out: Path, can_pty: str, mav_peer: int, key_ar
 def plant_events(sc: Scenario) -> list[dict]:
     """The scenario's events as the plant executes them at their sim time (sim_plant.process:
     PlantProcessConfig.events): an injection is the plant's own; the others are announced by the plant
-    and executed here (``_supervise``). A kill-ground with restart adds a restart-ground at at_s + down_s."""
+    and executed here (``_supervise``). A kill-ground with restart adds a restart-ground at at_s + down_s.
+    Controller switches are the ground station's own (``--scheduled``, sent at the phase they are due)."""
     out = []
     for ev in sc.events:
         if ev.type == "inject":
             out.append({"type": "inject", "at_s": ev.at_s, "thruster": ev.thruster, "mode": ev.mode})
         elif ev.type == "controller":
-            out.append({"type": "controller", "at_s": ev.at_s, "controller": ev.controller})
+            continue
         else:
             out.append({"type": ev.type, "at_s": ev.at_s})
             if ev.type == "kill-ground" and ev.restart:
@@ -418,8 +421,6 @@ def _supervise(sc: Scenario, pg: ProcessGroup, rec: Recorder, z, gs_cmd, sat_por
                 killed.discard("ground")
             elif what == "forge-schedule":
                 _forge_unsigned_schedule(sat_port, v, int(round(float(d["t"]) / v.period)) + c)
-            elif what == "controller":  # groundstation.daemon KEY_CMD
-                put_json(z, "tfr/gs/cmd/controller", {"controller": events[i]["controller"]})
             put_json(z, KEY_EVENT_DONE, {"index": i})
         _check_alive(pg, killed, plant_p, out, t)
         if time.monotonic() - started > wall_timeout_s:
