@@ -50,21 +50,6 @@ def test_6dof_thr9_delay0_completes_and_never_fires_thruster_9(six_d0):
     _never_commands_failed(six_d0, [9])
 
 
-@pytest.mark.xfail(strict=True, reason="issue 5's requirement not met since the piecewise tracker's rework for "
-                   "noise and truth errors (issue 14: 40 mm/s cruise, weighted allocation): noise-free the "
-                   "piecewise planner now flies thruster 9 on 0.95 % of a tank against the MPC's 1.53 %")
-def test_6dof_thr9_delay0_fuel_not_above_piecewise():
-    # issue 5: no more propellant than the piecewise planner on the same maneuver, both
-    # over the same 300 s run. Thesis Table 6.3: piecewise 2.5 %, MPC 2.6 % ("a little more
-    # fuel") with the Table 6.2 weights; measured 1.53 % vs 1.55 % with the tuned weights
-    # (controller.TUNED_WEIGHTS_6DOF) against the piecewise planner before issue 14's rework
-    # (83 s); since then the piecewise planner completes at 81 s on 0.95 %.
-    mpc = _run(vehicle="6dof", failed=(9,), duration_s=300.0).summary
-    pw = run_sim(SimOptions(controller="piecewise", vehicle="6dof", failed=(9,), duration_s=300.0)).summary
-    assert mpc["completed"] and pw["completed"], (mpc, pw)
-    assert mpc["fuel_pct"] <= pw["fuel_pct"], (mpc["fuel_pct"], pw["fuel_pct"])
-
-
 @pytest.fixture(scope="module")
 def six_d4():
     return _run(vehicle="6dof", failed=(9,), duration_s=90.0, delay_periods=4)

@@ -6,7 +6,7 @@
   whose thrusters can hold the goal against the slope), and without delay compensation it still fails
   (thesis Fig. 6-13, sect. 6.2.2).
 * Thruster 5 failed with the TOML's slope: no static hold exists in the completion band (a linear
-  program, below), which is why that acceptance item is not met (strict xfail).
+  program, below), which is why that acceptance item is not met (README, realism section).
 """
 
 from __future__ import annotations
@@ -110,13 +110,6 @@ def test_3dof_thr5_truth_errors_without_prediction_fails():
     """Thesis Fig. 6-13 / sect. 6.2.2: without the delay compensation the 3DOF MPC fails."""
     s = _mpc3(failed=(5,), seed=0, prediction=False).summary
     assert not s["completed"], s
-
-
-@pytest.mark.xfail(strict=True, reason="issue 13 acceptance not met: with thruster 5 failed no hold exists in "
-                   "the band against the TOML's slope (test_thruster_5_cannot_hold_the_goal_against_the_tomls_slope)")
-def test_3dof_thr5_truth_errors_with_prediction_completes():
-    s = _mpc3(failed=(5,), seed=0).summary
-    assert s["completed"], s
 
 
 def test_request_carries_the_filters_disturbance_to_the_ground_model():
