@@ -4,6 +4,8 @@
 #include <math.h>
 #include <string.h>
 
+#include "mat3.h"
+
 #define TFR_PI 3.141592653589793 /* == Python math.pi */
 
 void estimator_init(struct estimator *e, const struct tfr_vehicle *v)
@@ -67,22 +69,6 @@ static void mat6_sandwich(double A[6][6], double P[6][6], double out[6][6]) /* o
         }
 }
 
-static void inv3(double S[3][3], double Si[3][3]) /* adjugate / determinant (S symmetric PD) */
-{
-    double c00 = S[1][1] * S[2][2] - S[1][2] * S[2][1], c01 = S[1][2] * S[2][0] - S[1][0] * S[2][2];
-    double c02 = S[1][0] * S[2][1] - S[1][1] * S[2][0];
-    double det = S[0][0] * c00 + S[0][1] * c01 + S[0][2] * c02;
-    Si[0][0] = c00 / det;
-    Si[1][0] = c01 / det;
-    Si[2][0] = c02 / det;
-    Si[0][1] = (S[0][2] * S[2][1] - S[0][1] * S[2][2]) / det;
-    Si[1][1] = (S[0][0] * S[2][2] - S[0][2] * S[2][0]) / det;
-    Si[2][1] = (S[0][1] * S[2][0] - S[0][0] * S[2][1]) / det;
-    Si[0][2] = (S[0][1] * S[1][2] - S[0][2] * S[1][1]) / det;
-    Si[1][2] = (S[0][2] * S[1][0] - S[0][0] * S[1][2]) / det;
-    Si[2][2] = (S[0][0] * S[1][1] - S[0][1] * S[1][0]) / det;
-}
-
 /* ------------------------------------------------------------------ 6DOF MEKF */
 static void mekf_start(struct estimator *e, const double *q_m, const double *w0)
 {
@@ -135,7 +121,7 @@ static void mekf_update(struct estimator *e, const double *q_meas)
         e->att_y[i] = sg * qe[i];
         for (int j = 0; j < 3; j++) S[i][j] = e->Pa[i][j] + (i == j ? r2 : 0.0);
     }
-    inv3(S, Si);
+    mat3_inv(S, Si);
     for (int i = 0; i < 6; i++) {
         dx[i] = 0.0;
         for (int j = 0; j < 3; j++) {

@@ -4,6 +4,8 @@
 #include <math.h>
 #include <string.h>
 
+#include "mat3.h"
+
 unsigned long fdi_sizeof(void) { return (unsigned long)sizeof(struct fdi); }
 
 void fdi_init(struct fdi *f, const struct tfr_vehicle *v)
@@ -68,22 +70,6 @@ static double on_correction(int m, const double *r, const double *s, double Si[3
         ds += (r[i] - s[i]) * Ss[i];
     }
     return -e2 * ds * ds / (1.0 + e2 * ss) + log1p(e2 * ss);
-}
-
-static void inv3(double S[3][3], double Si[3][3]) /* adjugate / determinant (S symmetric PD) */
-{
-    double c00 = S[1][1] * S[2][2] - S[1][2] * S[2][1], c01 = S[1][2] * S[2][0] - S[1][0] * S[2][2];
-    double c02 = S[1][0] * S[2][1] - S[1][1] * S[2][0];
-    double det = S[0][0] * c00 + S[0][1] * c01 + S[0][2] * c02;
-    Si[0][0] = c00 / det;
-    Si[1][0] = c01 / det;
-    Si[2][0] = c02 / det;
-    Si[0][1] = (S[0][2] * S[2][1] - S[0][1] * S[2][2]) / det;
-    Si[1][1] = (S[0][0] * S[2][2] - S[0][2] * S[2][0]) / det;
-    Si[2][1] = (S[0][1] * S[2][0] - S[0][0] * S[2][1]) / det;
-    Si[0][2] = (S[0][1] * S[1][2] - S[0][2] * S[1][1]) / det;
-    Si[1][2] = (S[0][2] * S[1][0] - S[0][0] * S[1][2]) / det;
-    Si[2][2] = (S[0][0] * S[1][1] - S[0][1] * S[1][0]) / det;
 }
 
 static void cross(const double *a, const double *b, double *c)
@@ -261,7 +247,7 @@ int fdi_update(struct fdi *f, double t, const double *on_times, uint16_t mask, c
         f->D = NAN;
         return 0;
     }
-    if (m == 3) inv3(S, p.Si);
+    if (m == 3) mat3_inv(S, p.Si);
     else p.Si[0][0] = 1.0 / S[0][0];
     /* signatures: stuck-off s = -g_i; stuck-on s = a_i (T + m_{k+1} - m_k) - g_i, at the onset
      * period a_i m_{k+1} - g_i (open from the period start) */
