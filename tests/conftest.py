@@ -36,3 +36,24 @@ def _hil_processes_reaped(request):
         except ProcessLookupError:
             pass
     assert not left, f"processes still alive after the test: {left}"
+
+
+@pytest.fixture
+def signed_link():
+    """A Zenoh session (peer, loopback) and a signed MAVLink endpoint pair, ground (255/190) and
+    satellite (1/1), sharing one key: (zenoh, ground, sat). Everything is closed on exit."""
+    from protocol.bus import open_zenoh
+    from protocol.mavlink import MavlinkEndpoint, SigningConfig
+    from testbed.hil.orchestrator import free_port
+
+    key = bytes(range(32))
+    z = open_zenoh(listen=[f"tcp/127.0.0.1:{free_port()}"], mode="peer")
+    ground = MavlinkEndpoint(255, 190, SigningConfig(key, link_id=2))
+    sat = MavlinkEndpoint(1, 1, SigningConfig(key, link_id=1), peer=ground.address)
+    ground.peer = sat.address
+    try:
+        yield z, ground, sat
+    finally:
+        sat.close()
+        ground.close()
+        z.close()

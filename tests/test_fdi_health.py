@@ -69,49 +69,37 @@ def _health_msg(n=12, state=None, failed_mask=0, conf=None, iso=None, t_us=20_00
         conf or [0] * 12, iso or [ISOLATED_NONE] * 12)
 
 
-def test_daemon_mask_from_health_and_bad_frames_counted():
+def test_daemon_mask_from_health_and_bad_frames_counted(signed_link):
     from groundstation.daemon import DaemonProcess
-    from protocol.bus import open_zenoh
-    from protocol.mavlink import MavlinkEndpoint, SigningConfig
-    from testbed.hil.orchestrator import free_port
 
     v = load_vehicle("6dof")
-    key = bytes(range(32))
-    z = open_zenoh(listen=[f"tcp/127.0.0.1:{free_port()}"], mode="peer")
-    ground = MavlinkEndpoint(255, 190, SigningConfig(key, link_id=2))
-    sat = MavlinkEndpoint(1, 1, SigningConfig(key, link_id=1), peer=ground.address)
-    ground.peer = sat.address
-    try:
-        gs = GroundStation(v, maneuver(6)[1])
-        proc = DaemonProcess(gs, ground, z, None, "relay", v.period)
-        ctrl0 = gs.ctrl
-        st = [1] * 12
-        bad = [
-            _health_msg(state=st[:8] + [7] + st[9:]),                     # no such TFR_THRUSTER_STATE
-            _health_msg(state=st[:8] + [0] + st[9:]),                     # UNKNOWN for a used thruster
-            _health_msg(failed_mask=1 << 12),                             # thruster 13 of 12
-            _health_msg(n=6, state=[1] * 6),                              # a 3DOF frame to a 6DOF ground
-            _health_msg(state=st[:8] + [2] + st[9:], iso=[ISOLATED_NONE] * 8 + [25_000] + [ISOLATED_NONE] * 3),
-        ]                                                                 # ^ isolated after the frame's time
-        for m in bad:
-            sat.send(m, 0.0)
-        proc.phase(0)
-        assert proc.link["bad_frames"] == {"TFR_THRUSTER_HEALTH": 5}
-        assert not gs.mask.any() and gs.ctrl is ctrl0  # nothing changed
-        good = _health_msg(state=st[:8] + [int(ThrusterState.FAILED_OFF)] + st[9:], failed_mask=1 << 8,
-                           conf=[0] * 8 + [75] + [0] * 3, iso=[ISOLATED_NONE] * 8 + [13_000] + [ISOLATED_NONE] * 3)
-        sat.send(good, 1.0)
-        proc.phase(1)
-        assert proc.link["bad_frames"] == {"TFR_THRUSTER_HEALTH": 5}
-        assert np.flatnonzero(gs.mask).tolist() == [8] and gs.ctrl is not ctrl0  # rebuilt at once
-        pair = next(p for p, (a, b) in enumerate(v.pairs) if 8 in (a, b))
-        lo, hi = gs.ctrl.problem.lo[pair], gs.ctrl.problem.hi[pair]
-        assert (lo == 0.0) != (hi == 0.0)  # the pair keeps only its healthy side (thesis 6.1)
-        on = _health_msg(state=st[:2] + [int(ThrusterState.FAILED_ON)] + st[3:8] + [2] + st[9:], failed_mask=0x104)
-        sat.send(on, 2.0)
-        proc.phase(2)
-        assert gs.stuck_on.tolist() == [i == 2 for i in range(12)] and np.flatnonzero(gs.mask).tolist() == [8]
-    finally:
-        sat.close()
-        ground.close()
-        z.close()
+    z, ground, sat = signed_link
+    gs = GroundStation(v, maneuver(6)[1])
+    proc = DaemonProcess(gs, ground, z, None, "relay", v.period)
+    ctrl0 = gs.ctrl
+    st = [1] * 12
+    bad = [
+        _health_msg(state=st[:8] + [7] + st[9:]),                     # no such TFR_THRUSTER_STATE
+        _health_msg(state=st[:8] + [0] + st[9:]),                     # UNKNOWN for a used thruster
+        _health_msg(failed_mask=1 << 12),                             # thruster 13 of 12
+        _health_msg(n=6, state=[1] * 6),                              # a 3DOF frame to a 6DOF ground
+        _health_msg(state=st[:8] + [2] + st[9:], iso=[ISOLATED_NONE] * 8 + [25_000] + [ISOLATED_NONE] * 3),
+    ]                                                                 # ^ isolated after the frame's time
+    for m in bad:
+        sat.send(m, 0.0)
+    proc.phase(0)
+    assert proc.link["bad_frames"] == {"TFR_THRUSTER_HEALTH": 5}
+    assert not gs.mask.any() and gs.ctrl is ctrl0  # nothing changed
+    good = _health_msg(state=st[:8] + [int(ThrusterState.FAILED_OFF)] + st[9:], failed_mask=1 << 8,
+                       conf=[0] * 8 + [75] + [0] * 3, iso=[ISOLATED_NONE] * 8 + [13_000] + [ISOLATED_NONE] * 3)
+    sat.send(good, 1.0)
+    proc.phase(1)
+    assert proc.link["bad_frames"] == {"TFR_THRUSTER_HEALTH": 5}
+    assert np.flatnonzero(gs.mask).tolist() == [8] and gs.ctrl is not ctrl0  # rebuilt at once
+    pair = next(p for p, (a, b) in enumerate(v.pairs) if 8 in (a, b))
+    lo, hi = gs.ctrl.problem.lo[pair], gs.ctrl.problem.hi[pair]
+    assert (lo == 0.0) != (hi == 0.0)  # the pair keeps only its healthy side (thesis 6.1)
+    on = _health_msg(state=st[:2] + [int(ThrusterState.FAILED_ON)] + st[3:8] + [2] + st[9:], failed_mask=0x104)
+    sat.send(on, 2.0)
+    proc.phase(2)
+    assert gs.stuck_on.tolist() == [i == 2 for i in range(12)] and np.flatnonzero(gs.mask).tolist() == [8]

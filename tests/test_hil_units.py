@@ -163,37 +163,25 @@ def test_refused_command_leaves_the_ground_station_as_it_was(cmd):
     assert gs.cfg.margin_s == 0.25 and gs.deadline_s == pytest.approx(2 * v.period - 0.25)
 
 
-def test_ground_counts_frames_that_do_not_decode_and_keeps_running():
+def test_ground_counts_frames_that_do_not_decode_and_keeps_running(signed_link):
     """Issue 11 item 3: an ack with an unknown result code raised in ScheduleAck.from_message outside
     any guard and the daemon exited. Every frame is decoded inside the counted-rejection path: real
     signed frames over loopback UDP, a real Zenoh session."""
     from groundstation.daemon import DaemonProcess
-    from protocol.bus import open_zenoh
-    from protocol.mavlink import MavlinkEndpoint, SigningConfig
     from protocol.messages import ScheduleAck, ScheduleResult, StateEstimate
-    from testbed.hil.orchestrator import free_port
 
     v = load_vehicle("3dof")
-    key = bytes(range(32))
-    z = open_zenoh(listen=[f"tcp/127.0.0.1:{free_port()}"], mode="peer")
-    ground = MavlinkEndpoint(255, 190, SigningConfig(key, link_id=2))
-    sat = MavlinkEndpoint(1, 1, SigningConfig(key, link_id=1), peer=ground.address)
-    ground.peer = sat.address
-    try:
-        proc = DaemonProcess(GroundStation(v, maneuver(3)[1]), ground, z, None, "relay", v.period)
-        bad_ack = ScheduleAck(0, 1, 2, 0, ScheduleResult.ACCEPTED).to_message()
-        bad_ack.result = 99  # no such TFR_SCHEDULE_RESULT
-        bad_state = StateEstimate(0, 0, WV.THREEDOF, np.zeros(6)).to_message()
-        bad_state.vehicle = 7  # no such TFR_VEHICLE
-        for m in (bad_ack, bad_state, ScheduleAck(0, 1, 2, 0, ScheduleResult.LATE).to_message()):
-            sat.send(m, 0.0)
-        proc.phase(0)  # used to raise ValueError: 99 is not a valid ScheduleResult
-        assert proc.link["bad_frames"] == {"TFR_SCHEDULE_ACK": 1, "TFR_STATE_ESTIMATE": 1}
-        assert proc.link["acks"] == {"LATE": 1} and proc.link["received"] == 3
-    finally:
-        sat.close()
-        ground.close()
-        z.close()
+    z, ground, sat = signed_link
+    proc = DaemonProcess(GroundStation(v, maneuver(3)[1]), ground, z, None, "relay", v.period)
+    bad_ack = ScheduleAck(0, 1, 2, 0, ScheduleResult.ACCEPTED).to_message()
+    bad_ack.result = 99  # no such TFR_SCHEDULE_RESULT
+    bad_state = StateEstimate(0, 0, WV.THREEDOF, np.zeros(6)).to_message()
+    bad_state.vehicle = 7  # no such TFR_VEHICLE
+    for m in (bad_ack, bad_state, ScheduleAck(0, 1, 2, 0, ScheduleResult.LATE).to_message()):
+        sat.send(m, 0.0)
+    proc.phase(0)  # used to raise ValueError: 99 is not a valid ScheduleResult
+    assert proc.link["bad_frames"] == {"TFR_SCHEDULE_ACK": 1, "TFR_STATE_ESTIMATE": 1}
+    assert proc.link["acks"] == {"LATE": 1} and proc.link["received"] == 3
 
 
 def test_solver_status_goes_to_the_wire_from_the_status_enum():
