@@ -112,6 +112,18 @@ def sensor_frames(codec, vehicle: Vehicle, k: int, t: float, meas) -> list:
     return out
 
 
+def on_times_from_frames(vehicle: Vehicle, got: dict[int, dict]) -> np.ndarray:
+    """Per-thruster on-times [s] of one period's decoded THR_CMD_f frames ({f: signals}, on_i in ms),
+    clipped to [0, T] (the plant quantises them to its valve quantum in Plant.step)."""
+    on = np.zeros(vehicle.n_thrusters)
+    for f, sig in got.items():
+        for j in range(4):
+            i = 4 * (f - 1) + j
+            if i < vehicle.n_thrusters:
+                on[i] = float(sig[f"on_{i + 1}"]) / 1e3
+    return np.clip(on, 0.0, vehicle.period)
+
+
 # ----------------------------------------------------------- the process
 @dataclass
 class PlantProcessConfig:
@@ -423,13 +435,7 @@ class PlantProcess:
             if name.startswith("THR_CMD_") and int(sig["k16"]) == k % 65536:
                 got[int(name[-1])] = sig
         self.waits["satellite"] += time.monotonic() - t_wall0
-        on = np.zeros(self.v.n_thrusters)
-        for f, sig in got.items():
-            for j in range(4):
-                i = 4 * (f - 1) + j
-                if i < self.v.n_thrusters:
-                    on[i] = float(sig[f"on_{i + 1}"]) / 1e3
-        return np.clip(on, 0.0, self.v.period)
+        return on_times_from_frames(self.v, got)
 
     def _wait_participants(self, k: int, expected: list[str]):
         """Lockstep barrier: wait for done(k) of every participant that was alive when phase

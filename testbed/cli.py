@@ -71,6 +71,7 @@ def cmd_sim(a) -> int:
                       seed=a.seed, noise=a.noise, truth_errors=a.truth_errors, attitude_error=a.attitude_error,
                       mpc_variant=a.mpc_variant, estimator=a.estimator, failure_time_s=a.failure_time,
                       failure_mode=a.failure_mode, announce=a.announce_failures,
+                      engage_period=a.engage_period, can_frames=a.can_frames,
                       extra={} if a.mpc_max_iter is None else {"mpc_max_iter": a.mpc_max_iter})
     cb, prog = _progress(f"sim {a.vehicle} {a.controller}")
     with prog:
@@ -100,6 +101,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="tell the controller the failed mask (oracle); default: only the on-board FDI's isolation")
     p.add_argument("--mpc-max-iter", type=int, default=None, metavar="N",
                    help="MPC: at most N SQP iterations per solve, no restarts (1: real-time iteration)")
+    p.add_argument("--engage-period", type=int, default=0, metavar="K",
+                   help="build and fly the controller from period K on, valves closed before (the estimator "
+                        "and FDI run); `run` engages an on-board controller at 2, when the ground's commands "
+                        "reach the satellite (its summary's engage_period)")
+    p.add_argument("--can-frames", action="store_true",
+                   help="the satellite's inputs as `run` carries them over CAN: measurements and on-times at "
+                        "the tfr.dbc frames' resolution (with --engage-period, --estimator kf and the same "
+                        "seed an on-board run flies `run --satellite emulated`'s trajectory to the bit)")
     p.add_argument("--plot", metavar="DIR", help="write PNG plots to DIR")
     p.set_defaults(func=cmd_sim)
     for hook in _HOOKS:

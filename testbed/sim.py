@@ -52,6 +52,12 @@ class SimOptions:
     only what the on-board FDI (satellite_fw.gnc.fdi) isolates reaches the controller.
     mpc_variant : MPC variant ("tuned" | "thesis"; None = "tuned" or extra["mpc_variant"]),
     groundstation.mpc.controller.variant_settings.
+    engage_period : the period [-] at which the controller is built and first flown; before it the
+    valves stay closed while the estimator and the FDI run (`tfr-hil run` with an on-board controller:
+    2, the period at which the ground's commands reach the satellite over the link).
+    can_frames : the satellite's inputs as `run` carries them over CAN (testbed.sim_wire): the
+    measurement and the period's time at the resolution of their frames, the plant flying the
+    decoded THR_CMD on-times while the estimator and the FDI use the satellite's own.
     """
 
     vehicle: str = "6dof"
@@ -71,6 +77,8 @@ class SimOptions:
     failure_time_s: float = 0.0
     failure_mode: str = "stuck-off"
     announce: bool = True
+    engage_period: int = 0
+    can_frames: bool = False
 
     def __post_init__(self):
         if self.failure_mode not in FAILURE_MODES:
@@ -88,6 +96,9 @@ class SimOptions:
             raise ValueError(f"mpc variant must be 'tuned' or 'thesis', got {self.mpc_variant!r}")
         if self.delay_periods < 0:
             raise ValueError(f"delay periods must be >= 0, got {self.delay_periods}")
+        if isinstance(self.engage_period, bool) or not isinstance(self.engage_period, int) \
+                or self.engage_period < 0:
+            raise ValueError(f"engage period must be an integer >= 0 [periods], got {self.engage_period!r}")
 
 
 ESTIMATORS = ("truth", "kf")
@@ -131,7 +142,6 @@ def run_sim(opts: SimOptions, progress: Callable[[int, int], None] | None = None
     # what the FDI has isolated
     told = opts.failure_time_s <= 0 or not opts.failed or not opts.announce
     mask = failed_mask if told and opts.announce else v.mask([])
-    ctrl = CONTROLLERS[opts.controller](v, mask, x_ref, opts)
     n = int(round(opts.duration_s / v.period))
     ts, X, U = [plant.t], [plant.x.copy()], []
     Xe = []
@@ -140,32 +150,48 @@ def run_sim(opts: SimOptions, progress: Callable[[int, int], None] | None = None
     x_est = plant.x.copy()
     kf = None
     fdi, fdi_kf = FDI(v), Estimator(v)  # the satellite's FDI on its own filter's rate
+    wire = None
+    if opts.can_frames:
+        from testbed.sim_wire import CanWire
+
+        wire = CanWire(v)
+    t_k = plant.t  # the period's start time as the satellite has it (PLANT_SYNC with can_frames)
     if opts.estimator == "kf":
         kf = fdi_kf
         m = plant.measure()
+        if wire is not None:
+            t_k, m = wire.sample(0, plant.t, m)
         x_est = kf.step(None, mask, m.position, m.attitude, m.rate, m.gyro, m.fix)
-        fdi.update(plant.t, None, mask, fdi_kf.rate, **translation_inputs(fdi_kf))
+        fdi.update(t_k, None, mask, fdi_kf.rate, **translation_inputs(fdi_kf))
     # (with the truth estimator the FDI's filter starts on the first period's measurement: no extra
     # plant.measure(), so the noise stream is the one the runs before the FDI drew)
     first_cmd = {tid: None for tid in opts.failed}  # first commanded firing at/after injection [s]
+    ctrl, stale = None, True  # the controller is built at engage_period, rebuilt when the mask changes
     for k in range(n):
         if not told and plant.t >= opts.failure_time_s - 1e-9:
-            told, mask = True, failed_mask
-            ctrl = CONTROLLERS[opts.controller](v, mask, x_ref, opts)
+            told, mask, stale = True, failed_mask, True
         if not opts.announce and np.any(fdi.stuck_off != mask):
-            mask = fdi.stuck_off.copy()  # the FDI's isolation reaches the controller
-            ctrl = CONTROLLERS[opts.controller](v, mask, x_ref, opts)
+            mask, stale = fdi.stuck_off.copy(), True  # the FDI's isolation reaches the controller
+        if k >= opts.engage_period and stale:
+            ctrl, stale = CONTROLLERS[opts.controller](v, mask, x_ref, opts), False
         Xe.append(np.asarray(x_est, float).copy())
-        if hasattr(ctrl, "set_disturbance"):
-            # offset-free MPC: the on-board filter's disturbance estimate (the table slope), sent
-            # with the state (with the truth estimator too: the satellite's filter always runs)
-            ctrl.set_disturbance(fdi_kf.disturbance, fdi_kf.disturbance_sigma)
-        raw = np.asarray(ctrl.step(k, plant.t, x_est), float)
+        if ctrl is None:  # not engaged yet: valves closed
+            raw = np.zeros(v.n_thrusters)
+        else:
+            if hasattr(ctrl, "set_disturbance"):
+                # offset-free MPC: the on-board filter's disturbance estimate (the table slope), sent
+                # with the state (with the truth estimator too: the satellite's filter always runs)
+                ctrl.set_disturbance(fdi_kf.disturbance, fdi_kf.disturbance_sigma)
+            raw = np.asarray(ctrl.step(k, t_k, x_est), float)
         # the one safety mask (a valve driver's): a thruster the controller knows failed is never
         # opened; counted when it has to act, so tests can assert on the controller's raw output
         forces = np.where(mask, 0.0, raw)
         masked += bool(np.any(raw[mask] != 0.0))
-        res = plant.step(v.on_times(forces))
+        on_sat = v.on_times(forces)
+        res = plant.step(on_sat if wire is None else wire.on_times(k, t_k, on_sat))
+        # the on-times the satellite's estimator and FDI use: its own with can_frames (as on board),
+        # else the plant's
+        on_est = res.on_times if wire is None else on_sat
         for tid in first_cmd:
             if first_cmd[tid] is None and res.t - v.period >= opts.failure_time_s - 1e-9 \
                     and res.on_times[tid - 1] > 0:
@@ -174,14 +200,17 @@ def run_sim(opts: SimOptions, progress: Callable[[int, int], None] | None = None
         ts.append(res.t)
         X.append(res.truth)
         m = res.measurement
+        t_k = res.t
+        if wire is not None:
+            t_k, m = wire.sample(k + 1, res.t, m)
         if kf is None:
-            x_est = _estimate(v, res, opts)
+            x_est = _estimate(v, res, m, opts)
             first = not fdi_kf.valid
-            fdi_kf.step(None if first else res.on_times, mask, m.position, m.attitude, m.rate, m.gyro, m.fix)
+            fdi_kf.step(None if first else on_est, mask, m.position, m.attitude, m.rate, m.gyro, m.fix)
         else:
             first = False
-            x_est = kf.step(res.on_times, mask, m.position, m.attitude, m.rate, m.gyro, m.fix)
-        fdi.update(res.t, None if first else res.on_times, mask, fdi_kf.rate, **translation_inputs(fdi_kf))
+            x_est = kf.step(on_est, mask, m.position, m.attitude, m.rate, m.gyro, m.fix)
+        fdi.update(t_k, None if first else on_est, mask, fdi_kf.rate, **translation_inputs(fdi_kf))
         if progress:
             progress(k + 1, n)
     wall = time.perf_counter() - wall
@@ -193,6 +222,7 @@ def run_sim(opts: SimOptions, progress: Callable[[int, int], None] | None = None
               "failure_time_s": opts.failure_time_s, "safety_mask_acted": masked,
               "noise": opts.noise, "truth_errors": opts.truth_errors,
               "failure_mode": opts.failure_mode, "announced": opts.announce,
+              "engage_period": opts.engage_period, "can_frames": opts.can_frames,
               "fdi": fdi_summary(fdi, opts, first_cmd),
               "estimate_rms": estimate_rms(v.dof, t, X, np.array(Xe)),
               "wall_time_s": round(wall, 3),
@@ -251,15 +281,14 @@ def fdi_events_summary(failures: list[tuple[int, str, float]], alarms: list[floa
             "isolations": [{**i, "margin": round(i["margin"], 1)} for i in isolations]}
 
 
-def _estimate(v: Vehicle, res, opts: SimOptions) -> np.ndarray:
+def _estimate(v: Vehicle, res, m, opts: SimOptions) -> np.ndarray:
     """State given to the controller: the truth, or with ``noise`` the truth
     with measured position/attitude/rate substituted (velocity kept from truth:
     the offline loop models a converged navigation filter; the HIL satellite
-    runs a real Kalman filter)."""
+    runs a real Kalman filter). m: the period's measurement (res.measurement, or as CAN carries it)."""
     x = res.truth.copy()
     if not opts.noise:
         return x
-    m = res.measurement
     if v.dof == 6:
         x[0:3], x[6:10], x[10:13] = m.position, m.attitude / np.linalg.norm(m.attitude), m.rate
     else:

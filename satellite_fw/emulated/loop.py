@@ -89,6 +89,25 @@ class Sample:
     fix: bool = True
 
 
+def sample_from_frames(v: Vehicle, fr: dict) -> tuple[int, float, Sample] | None:
+    """(k, t [s], Sample) of one period's decoded CAN frames (signals in physical units, tfr.dbc):
+    ``fr["sync"]`` PLANT_SYNC, ``fr["SENS_POS"]`` / ``fr["SENS_ATT"]`` the fix (absent: none this
+    period), ``fr["gyro"]`` {sub: SENS_RATE}. None if a gyro sample is missing (the period is dropped,
+    as in the C firmware). 3DOF: the planar position, theta = 2 atan2(q3, q4), the z rate."""
+    k, t = int(fr["sync"]["k"]), float(fr["sync"]["time_us"]) * 1e-6
+    p, a, g = fr.get("SENS_POS"), fr.get("SENS_ATT"), fr.get("gyro", {})
+    n = v.sensors.gyro_samples_per_period
+    if sorted(g) != list(range(n)):
+        return None
+    fix = p is not None and a is not None
+    pos = np.array([p["r_x"], p["r_y"], p["r_z"]]) if fix else np.zeros(3)
+    q = np.array([a["q1"], a["q2"], a["q3"], a["q4"]]) if fix else np.zeros(4)
+    W = np.array([[g[j]["w_x"], g[j]["w_y"], g[j]["w_z"]] for j in range(n)])
+    if v.dof == 6:
+        return k, t, Sample(pos, q, W[-1], W, fix)
+    return k, t, Sample(pos[:2], np.array([2 * np.arctan2(q[2], q[3])]), W[-1, 2:3], W[:, 2:3], fix)
+
+
 @dataclass
 class StepOutput:
     on_times: np.ndarray

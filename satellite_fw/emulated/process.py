@@ -18,10 +18,8 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 from protocol.mavlink import MAVLINK_EPOCH_UNIX_S, MavlinkEndpoint, SigningConfig, dialect, load_signing_key
-from satellite_fw.emulated.loop import Sample, SatelliteConfig, SatelliteLoop
+from satellite_fw.emulated.loop import SatelliteConfig, SatelliteLoop, sample_from_frames
 from satellite_fw.gnc.safe_mode import SafeKind
 from sim_plant.vehicle import load_vehicle
 
@@ -98,21 +96,11 @@ class SatelliteProcess:
                 frames[name] = sig
 
     def _period(self, fr: dict, fault_bits: int) -> None:
-        v = self.v
-        k, t = int(fr["sync"]["k"]), float(fr["sync"]["time_us"]) * 1e-6
-        self.can.set_time(t)
-        p, a, g = fr.get("SENS_POS"), fr.get("SENS_ATT"), fr.get("gyro", {})
-        n = v.sensors.gyro_samples_per_period
-        if sorted(g) != list(range(n)):
+        got = sample_from_frames(self.v, fr)
+        if got is None:
             return  # a gyro sample is missing: drop the period (as the C firmware)
-        fix = p is not None and a is not None
-        pos = np.array([p["r_x"], p["r_y"], p["r_z"]]) if fix else np.zeros(3)
-        q = np.array([a["q1"], a["q2"], a["q3"], a["q4"]]) if fix else np.zeros(4)
-        W = np.array([[g[j]["w_x"], g[j]["w_y"], g[j]["w_z"]] for j in range(n)])
-        if v.dof == 6:
-            sample = Sample(pos, q, W[-1], W, fix)
-        else:
-            sample = Sample(pos[:2], np.array([2 * np.arctan2(q[2], q[3])]), W[-1, 2:3], W[:, 2:3], fix)
+        k, t, sample = got
+        self.can.set_time(t)
         good, bad = self.ep.poll_all(t)
         out = self.loop.step(k, t, sample, fault_bits, good, bad)
         for m in out.messages:

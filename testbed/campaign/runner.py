@@ -101,6 +101,10 @@ def sim_options_dict(opts) -> dict:
     """A SimOptions as JSON-ready data (tuples as lists): what ``rerun`` rebuilds it from."""
     d = dataclasses.asdict(opts)
     d["failed"] = list(d["failed"])
+    # options added after records were written are left out at their defaults: the ids stay
+    for key, default in (("engage_period", 0), ("can_frames", False)):
+        if d.get(key) == default:
+            d.pop(key)
     return d
 
 

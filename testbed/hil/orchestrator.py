@@ -495,6 +495,7 @@ def summarize(sc: Scenario, out: Path, rec: Recorder, wall: float) -> dict:
         "out": str(out),
     })
     s["fdi"] = _fdi_summary(out, tr, plant)
+    s["engage_period"] = _engage_period(out) if sc.controller.name != "mpc" else None
     s["announce_failures"] = sc.announce_failures
     s.update(wiring.hardware_summary(sc, out, relay, float(tr["t"][-1]), wall))
     c = v.update_factor
@@ -528,6 +529,21 @@ def _fdi_summary(out: Path, tr, plant: dict) -> dict:
     fails = [(int(f["thruster"]), str(f.get("mode", "stuck-off")), float(f.get("start_time_s", 0.0)))
              for f in plant["failures"]]
     return fdi_events_summary(fails, alarms, isos, first_commanded(tr["t"], tr["on_times"], fails), None)
+
+
+def _engage_period(out: Path) -> int | None:
+    """The first period the satellite flew its on-board controller (mode LOCAL in
+    satellite_events.jsonl, twin and firmware alike): `tfr-hil sim --engage-period` of the same run."""
+    try:
+        with open(out / "satellite_events.jsonl") as f:
+            for line in f:
+                if '"LOCAL"' in line:
+                    e = json.loads(line)
+                    if e.get("type") == "mode" and e.get("mode") == "LOCAL":
+                        return int(e["k"])
+    except (OSError, ValueError, KeyError):
+        pass
+    return None
 
 
 def _estimate_rms(v, out: Path, tr) -> dict | None:

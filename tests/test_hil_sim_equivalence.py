@@ -1,0 +1,43 @@
+"""`tfr-hil run` with an on-board controller and `tfr-hil sim` fly the same trajectory (issue 14).
+
+With the same seed, vehicle, noise, truth errors, estimator (the satellite's Kalman filter) and
+FDI, the HIL loop differs from the offline one only by what is physically between the processes:
+the ground's commands reach the satellite over the link at period 2 (the relay forwards phase 0's
+frames at phase 1), and the plant and the satellite talk in CAN frames (tfr.dbc resolution). The
+offline loop models both with ``engage_period`` and ``can_frames`` (testbed.sim_wire); the plant's
+noise stream is consumed in the same order in both (N gyro samples per period, then the fix). The
+expected value is therefore the offline truth itself, to the bit, in lockstep (deterministic).
+Without the two options the trajectories part from the first period on (the check that this test
+can fail). tests/conftest.py checks no child survives.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from testbed.hil import scenario as scn
+from testbed.hil.orchestrator import run_hil
+from testbed.sim import SimOptions, run_sim
+
+DURATION_S = 30.0
+
+
+@pytest.mark.parametrize("controller,seed", [("piecewise", 1), ("pd-mix", 2)])
+def test_onboard_run_flies_the_offline_truth_to_the_bit(tmp_path, controller, seed):
+    sc = scn.with_overrides(scn.load(None), controller=controller, failed=(9,), duration_s=DURATION_S, seed=seed)
+    assert sc.noise and sc.truth_errors and not sc.announce_failures and sc.clock.mode == "lockstep"
+    sc = replace(sc, satellite=replace(sc.satellite, kind="emulated"))
+    s = run_hil(sc, tmp_path / "hil")
+    X = np.load(tmp_path / "hil" / "truth.npz")["X"]
+    assert s["engage_period"] == 2
+    opts = SimOptions(controller=controller, failed=(9,), duration_s=DURATION_S, seed=seed, noise=True,
+                      truth_errors=True, estimator="kf", delay_periods=4, announce=False,
+                      engage_period=s["engage_period"], can_frames=True)
+    off = run_sim(opts)
+    assert np.array_equal(X, off.X)
+    assert s["fdi"]["events"] == off.summary["fdi"]["events"]
+    plain = run_sim(replace(opts, engage_period=0, can_frames=False))
+    assert not np.array_equal(X[:3], plain.X[:3])  # the offline default engages at 0 on exact samples
