@@ -188,6 +188,8 @@ def run_sim(opts: SimOptions, progress: Callable[[int, int], None] | None = None
         forces = np.where(mask, 0.0, raw)
         masked += bool(np.any(raw[mask] != 0.0))
         on_sat = v.on_times(forces)
+        if not opts.announce:
+            on_sat = fdi.excite(t_k, on_sat, mask)  # the FDI test pulse when one is pending (satellite_fw.gnc.fdi)
         res = plant.step(on_sat if wire is None else wire.on_times(k, t_k, on_sat))
         # the on-times the satellite's estimator and FDI use: its own with can_frames (as on board),
         # else the plant's
@@ -238,10 +240,11 @@ def run_sim(opts: SimOptions, progress: Callable[[int, int], None] | None = None
 
 def fdi_summary(fdi: FDI, opts: SimOptions, first_cmd: dict) -> dict:
     """The run summary's ``fdi`` of an offline run (fdi_events_summary on the FDI's record)."""
-    return fdi_events_summary([(tid, opts.failure_mode, opts.failure_time_s) for tid in opts.failed],
-                              fdi.alarms, [{"thruster": i.thruster, "mode": i.mode, "t_s": i.t,
-                                            "onset_s": i.onset_s, "margin": i.margin} for i in fdi.isolations],
-                              first_cmd, fdi.held)
+    s = fdi_events_summary([(tid, opts.failure_mode, opts.failure_time_s) for tid in opts.failed],
+                           fdi.alarms, [{"thruster": i.thruster, "mode": i.mode, "t_s": i.t,
+                                         "onset_s": i.onset_s, "margin": i.margin} for i in fdi.isolations],
+                           first_cmd, fdi.held)
+    return {**s, "pulses": len(fdi.pulses)}  # the FDI's test pulses (satellite_fw.gnc.fdi excite)
 
 
 def first_commanded(t: np.ndarray, on_times: np.ndarray, failures: list[tuple[int, str, float]]) -> dict:

@@ -32,7 +32,9 @@ MAXT, MAXB = 12, 16
 class Period(ctypes.Structure):
     _fields_ = [("t", ctypes.c_double), ("t0", ctypes.c_double), ("r", ctypes.c_double * 3),
                 ("Si", (ctypes.c_double * 3) * 3), ("sig", ((ctypes.c_double * 3) * MAXT) * 2),
-                ("sig_first", ((ctypes.c_double * 3) * MAXT) * 2), ("tr", ctypes.c_double * MAXT)]
+                ("sig_first", ((ctypes.c_double * 3) * MAXT) * 2), ("fresh", ctypes.c_bool),
+                ("nu", ctypes.c_double * 3), ("Sr", ctypes.c_double), ("K", ctypes.c_double * 3),
+                ("dz", (((ctypes.c_double * 3) * 3) * MAXT) * 2)]
 
 
 class CFdi(ctypes.Structure):
@@ -46,7 +48,10 @@ class CFdi(ctypes.Structure):
                 ("n_alarms", ctypes.c_uint32), ("last_alarm_t", ctypes.c_double), ("D", ctypes.c_double),
                 ("r_last", ctypes.c_double * 3), ("iso_t", ctypes.c_double * MAXT),
                 ("iso_onset", ctypes.c_double * MAXT), ("iso_margin", ctypes.c_double * MAXT),
-                ("n_iso", ctypes.c_int), ("held", ctypes.c_uint32)]
+                ("n_iso", ctypes.c_int), ("held", ctypes.c_uint32), ("e_known", (ctypes.c_double * 3) * 3),
+                ("partner", ctypes.c_int * MAXT), ("pulse_s", ctypes.c_double * MAXT),
+                ("judged", ctypes.c_double * MAXT), ("want", ctypes.c_int), ("last_pulse_t", ctypes.c_double),
+                ("n_pulses", ctypes.c_uint32)]
 
 
 @pytest.fixture(scope="module")
@@ -57,8 +62,11 @@ def lib():
     lib.fdi_sizeof.restype = ctypes.c_ulong
     dp = ctypes.POINTER(ctypes.c_double)
     lib.fdi_init.argtypes = [ctypes.POINTER(CFdi), ctypes.c_void_p]
-    lib.fdi_update.argtypes = [ctypes.POINTER(CFdi), ctypes.c_double, dp, ctypes.c_uint16, dp, dp, dp, ctypes.c_double]
+    lib.fdi_update.argtypes = [ctypes.POINTER(CFdi), ctypes.c_double, dp, ctypes.c_uint16, dp, dp, dp, ctypes.c_double,
+                               dp]
     lib.fdi_update.restype = ctypes.c_int
+    lib.fdi_excite.argtypes = [ctypes.POINTER(CFdi), ctypes.c_double, dp, ctypes.c_uint16]
+    lib.fdi_excite.restype = ctypes.c_int
     assert lib.fdi_sizeof() == ctypes.sizeof(CFdi)
     return lib
 
@@ -68,11 +76,12 @@ def _record(**kw) -> tuple[list, dict]:
     calls = []
 
     class Recording(FDI):
-        def update(self, t, on_times, mask, omega, att=None, pos_inn=None, pos_S=math.nan):
+        def update(self, t, on_times, mask, omega, att=None, pos_inn=None, pos_S=math.nan, pos_K=None):
             calls.append((t, None if on_times is None else np.array(on_times, float), np.array(mask, bool),
                           np.array(omega, float).ravel(), None if att is None else np.array(att, float),
-                          None if pos_inn is None else np.array(pos_inn, float), pos_S))
-            super().update(t, on_times, mask, omega, att=att, pos_inn=pos_inn, pos_S=pos_S)
+                          None if pos_inn is None else np.array(pos_inn, float), pos_S,
+                          None if pos_K is None else np.array(pos_K, float)))
+            super().update(t, on_times, mask, omega, att=att, pos_inn=pos_inn, pos_S=pos_S, pos_K=pos_K)
 
     orig, sim.FDI = sim.FDI, Recording
     try:
@@ -108,20 +117,35 @@ def test_c_fdi_replays_the_python_verdicts(lib, case):
         return None if a is None else np.ascontiguousarray(a, float).ctypes.data_as(dp)
 
     fresh = 0
-    for t, on, mask, w, att, inn, S in calls:
-        py.update(t, on, mask, w, att=att, pos_inn=inn, pos_S=S)
+    np.testing.assert_array_equal(list(c.partner)[:v.n_thrusters], py.partner)
+    np.testing.assert_array_equal(list(c.pulse_s)[:v.n_thrusters], py.pulse_s)
+    pulses = 0
+    for k, (t, on, mask, w, att, inn, S, K) in enumerate(calls):
+        py.update(t, on, mask, w, att=att, pos_inn=inn, pos_S=S, pos_K=K)
+        if K is not None:  # the C gain is [r, v, d] (d = 0 without the disturbance state)
+            K = np.concatenate([K, np.zeros(3 - len(K))])
         fresh += inn is not None
         bits = int(sum(1 << i for i in np.flatnonzero(mask)))
-        got = lib.fdi_update(ctypes.byref(c), t, ptr(on), bits, ptr(w), ptr(att), ptr(inn), S)
+        got = lib.fdi_update(ctypes.byref(c), t, ptr(on), bits, ptr(w), ptr(att), ptr(inn), S, ptr(K))
         assert [HEALTH[h] for h in c.health[:v.n_thrusters]] == list(py.health), t
         assert bool(c.alarm) == py.alarm and c.n_alarms == len(py.alarms) and c.held == py.held, t
         assert (math.isnan(c.D) and math.isnan(py.D)) or c.D == pytest.approx(py.D, rel=1e-9, abs=1e-12), t
         np.testing.assert_allclose(list(c.r_last)[:py.m], py.r_last, rtol=1e-9, atol=1e-15)
+        assert c.want == py.want, t  # the excitation request
+        np.testing.assert_allclose(np.array(c.e_known)[:py.nax], py.e_known, rtol=1e-9, atol=1e-12)
         if got:
             iso = py.isolations[-1]
             assert got == iso.thruster and c.iso_t[got - 1] == iso.t and c.iso_onset[got - 1] == iso.onset_s
             assert c.iso_margin[got - 1] == pytest.approx(iso.margin, rel=1e-9)
+        if k + 1 < len(calls) and calls[k + 1][1] is not None:  # the test pulse on the next period's on-times
+            nxt = np.zeros(MAXT)
+            nxt[:v.n_thrusters] = calls[k + 1][1]
+            want = py.excite(t, nxt[:v.n_thrusters], mask)
+            pulses += lib.fdi_excite(ctypes.byref(c), t, nxt.ctypes.data_as(dp), bits)
+            np.testing.assert_array_equal(nxt[:v.n_thrusters], want)
+            assert c.n_pulses == len(py.pulses) and c.last_pulse_t == py.last_pulse_t, t
     assert c.n_iso == len(py.isolations)
+    assert pulses == len(py.pulses)
     assert fresh > len(calls) // 2  # the translation channel had its inputs in most periods
     if kw.get("failed"):  # the isolation path was exercised: the injected thruster, in its mode
         (ev,) = summary["fdi"]["events"]

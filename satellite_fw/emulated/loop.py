@@ -322,6 +322,8 @@ class SatelliteLoop:
             self._commit(k, t, x, link, msgs)
         on, mode = self._this_period(k, t, x, events)
         on = np.where(self.failed, 0.0, on)
+        if mode not in (SatMode.SAFE_FALLBACK, SatMode.SAFE_NULL):
+            on = self.fdi.excite(t, on, self.failed)  # the FDI's test pulse (balanced pair; satellite_fw.gnc.fdi)
         if mode != self.mode:
             events.append({"type": "mode", "mode": mode.name})
         self.mode = mode

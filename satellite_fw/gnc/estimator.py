@@ -113,6 +113,7 @@ class TranslationKF:
             self.Q = s * np.array([[T ** 3 / 3, T ** 2 / 2], [T ** 2 / 2, T]])
         self.P = None
         self.last_innovation: tuple[np.ndarray, float] | None = None
+        self.last_gain: np.ndarray | None = None  # K of the last update (ns,), for the FDI's translation channel
 
     @property
     def disturbance(self) -> np.ndarray:
@@ -160,6 +161,7 @@ class TranslationKF:
         H[0] = 1.0
         self.P = (np.eye(ns) - np.outer(K, H)) @ self.P
         self.last_innovation = (inn, S)
+        self.last_gain = K.copy()
 
 
 class Estimator:

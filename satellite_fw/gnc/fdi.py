@@ -27,14 +27,32 @@ i, mode, onset o) changes the predicted rate change of periods j >= o by a signa
 log-likelihood over the isolation window L_h = -1/2 sum_j (r_j - s_j)^T S_j^-1 (r_j - s_j);
 "nominal" is s = 0. After an alarm, the best (i, mode) maximised over the onset is declared
 when it beats nominal and every other (thruster, mode) by a log-likelihood ratio lambda.
-Translation, for stuck-on only (thrusters with the same torque, e.g. 6DOF 1 and 8, give the same
-rate signature): at the onset period the position fix's innovation nu (translation filter, variance
-S_r per axis) is compared with what an open valve adds to the filter's prediction,
-    s_i = F/m R d_i (T^2/2 - tau_i (T - tau_i/2))        (R: attitude at the period start),
-adding nu^T s_i / S_r - |s_i|^2 / (2 S_r) to that hypothesis's log-likelihood at that onset; and
-a stuck-on hypothesis's rate covariance includes its own thrust uncertainty, S + s_t^2 s s^T.
-Otherwise rate residuals only: two thrusters fired together in every informative period stay
-ambiguous and nothing is declared.
+Translation (every hypothesis, both modes): the estimator's translation Kalman filter (per inertial
+axis, state [r, v(, d)], transition F, gain K_j of each fix; satellite_fw.gnc.estimator) predicts
+with the commanded impulses, so a fault adds to its state error the impulse the filter did not
+model, per period j with the filter's on-times tau (R_j: attitude at the period start, A = F/m):
+    stuck-off:  dz = -A R d_i [tau (T - tau/2), tau]
+    stuck-on :  dz =  A R d_i [T^2/2 - tau (T - tau/2), T - tau]        ([dr, dv] per axis)
+and the fix innovation carries its response (the signature of a GLR test, Willsky & Jones 1976):
+    e_j^- = F e_{j-1}^+ + dz_j,   mu_j = H e_j^- (added to the innovation),   e_j^+ = e_j^- - K_j mu_j,
+e = 0 before the onset. Innovations are white with variance S_r per axis, so each fix adds
+|nu - mu|^2 / S_r to the hypothesis's quadratic (|nu|^2 / S_r to nominal's); a stuck-on valve's own
+thrust uncertainty inflates it per axis to S_r + s_t^2 mu^2 (with its log-determinant). Faults
+already isolated are subtracted from nu the same way (the filter never learns a stuck-on force).
+This is what tells apart thrusters with the same torque (6DOF 1 and 8) and pure-force pairs
+(7 + 8 fired together, 3DOF 1 and 4 with no torque at all).
+
+Excitation (the issue's test pulse): a thruster that is commanded, but so briefly that its period's
+stuck-off signature energy g^T S^-1 g stays below judge_d2 (1 ms a period on SPHERES: 0.5, i.e.
+0.7 sigma), and that has not been judged (a period above judge_d2) for judge_periods, or the leader
+of an ambiguous hypothesis set, is given a test pulse in the next period: tau_x added to it and to its
+balanced partner (the thruster with the opposite force direction and torque, 6DOF 1 and 7), so a
+healthy pair adds no force and no torque, and a failed one leaves the partner's impulse alone (a
+rate change of about sqrt(pulse_d2) sigma). tau_x = sqrt(pulse_d2) sigma_r / |a_i| rounded up to
+the valve quantum, at most pulse_max_s; no pulse when either valve lacks room in the window, when
+any commanded on-time is at the window (the controller is saturated), above half the rate limit,
+or within pulse_gap periods of the last pulse. Worst case (a failed valve): one unbalanced
+impulse F tau_x (SPHERES: 1.1 ms N, 0.25 deg/s), which the next fix reports.
 """
 
 from __future__ import annotations
@@ -85,7 +103,10 @@ class FDIConfig:
     inertia of the vehicle's [truth] class). inertia_sigma : relative per-axis inertia error bound
     for the gyroscopic term (3 sigma of the [truth] class). rate_limit : above this body rate [rad/s] (a rotation
     of more than ~0.5 rad per period, e.g. a vehicle spun up by a stuck-on valve) the one-period
-    gyroscopic prediction is not trusted: the FDI holds (no test, no new isolation)."""
+    gyroscopic prediction is not trusted: the FDI holds (no test, no new isolation).
+    Excitation (module doc): judge_d2 : a period's stuck-off signature energy that judges a
+    thruster [-]; judge_periods : how long a judgement lasts [periods]; pulse_d2 : the test pulse's
+    target energy [-]; pulse_max_s : its longest on-time [s]; pulse_gap : periods between pulses."""
 
     sigma_gyro: float
     n_gyro: int
@@ -97,6 +118,11 @@ class FDIConfig:
     llr: float = 12.0
     llr_quiet: float = 20.0
     rate_limit: float = np.radians(30.0)
+    judge_d2: float = 40.0
+    judge_periods: int = 10
+    pulse_d2: float = 144.0
+    pulse_max_s: float = 0.05
+    pulse_gap: int = 2
 
 
 def fdi_config(v: Vehicle, **kw) -> FDIConfig:
@@ -113,7 +139,8 @@ def translation_inputs(est) -> dict:
     Estimator after its step (no innovation unless this step's fix updated its translation filter)."""
     inn = est.kf.last_innovation if est.pos_fresh else None
     return {"att": est.att, "pos_inn": None if inn is None else inn[0],
-            "pos_S": math.nan if inn is None else float(inn[1])}
+            "pos_S": math.nan if inn is None else float(inn[1]),
+            "pos_K": None if inn is None else est.kf.last_gain}
 
 
 @dataclass
@@ -129,7 +156,8 @@ class Isolation:
 
 
 class FDI:
-    """Thruster FDI over the estimator's rate. Call ``update`` once per period after the estimator."""
+    """Thruster FDI over the estimator's rate and position innovations. Call ``update`` once per
+    period after the estimator; ``excite`` on the next period's on-times before they go out."""
 
     def __init__(self, vehicle: Vehicle, cfg: FDIConfig | None = None):
         self.v = vehicle
@@ -138,6 +166,11 @@ class FDI:
         self.threshold = _chi2_isf(c.p_false, c.W * self.m)
         J = np.asarray(vehicle.inertia, float)
         self.a = vehicle.peak_thrust * vehicle.torques / J  # (n, m): rate accel of an open valve [rad/s^2]
+        self.nax = 3 if vehicle.dof == 6 else 2
+        T = vehicle.period
+        # the translation filter's transition, always with the disturbance state (K_d = 0 without it)
+        self.Fz = np.array([[1.0, T, T * T / 2], [0.0, 1.0, T], [0.0, 0.0, 1.0]])
+        self.e_known = np.zeros((self.nax, 3))  # filter state error of the faults isolated so far
         self.health = np.array(["nominal"] * vehicle.n_thrusters, dtype=object)
         self.buf: list[dict] = []
         self.prev = None  # (t, omega, n_coast, m_coast) of the last period
@@ -148,6 +181,20 @@ class FDI:
         self.held = 0  # periods held above rate_limit
         self.D = math.nan  # last detection statistic (NaN while held)
         self.r_last = np.zeros(self.m)  # last rate residual [rad/s]
+        # excitation: balanced partner (opposite direction and torque; -1: none), pulse on-time [s]
+        n = vehicle.n_thrusters
+        eff = np.hstack([vehicle.directions, vehicle.torques])
+        self.partner = np.array([next((j for j in range(n) if np.all(np.abs(eff[j] + eff[i]) < 1e-9)), -1)
+                                 for i in range(n)])
+        s0 = c.sigma_gyro * math.sqrt(2.0 / c.n_gyro)  # rate residual 1-sigma of a quiet period [rad/s]
+        q = vehicle.on_time_quantum
+        an = np.sqrt(np.sum(self.a * self.a, axis=1))
+        raw = np.where(an > 0, math.sqrt(c.pulse_d2) * s0 / np.where(an > 0, an, 1.0), c.pulse_max_s)
+        self.pulse_s = np.minimum(np.ceil(raw / q - 1e-9) * q, c.pulse_max_s)
+        self.judged = np.full(n, -np.inf)  # last period end [s] a thruster was judged
+        self.want = -1  # thruster (0-based) to pulse next, or -1
+        self.last_pulse_t = -np.inf
+        self.pulses: list[tuple[float, int, int]] = []  # (period start [s], thruster, partner), 1-based
 
     @property
     def m(self) -> int:
@@ -167,13 +214,39 @@ class FDI:
         j0 = min(n - 1, max(0, int(np.ceil(t_last / dt - 1e-9)) - 1))
         return n - j0, dt * (j0 + 1 + n) / 2
 
+    def excite(self, t: float, on_times: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+        """The on-times [s] of the period starting at ``t`` [s sim] with the pending test pulse added
+        (module doc), or unchanged; never on a valve in ``mask`` (known failed). The caller sends
+        what this returns to the valves."""
+        on = np.array(on_times, float)
+        i = self.want
+        if i < 0 or self.prev is None:
+            return on
+        c, v = self.cfg, self.v
+        p, tau = int(self.partner[i]), float(self.pulse_s[i])
+        win = v.window
+        known = np.zeros(v.n_thrusters, bool) if mask is None else np.asarray(mask, bool)
+        ok = (p >= 0 and self.health[i] == "nominal" and self.health[p] == "nominal" and not known[i] and not known[p]
+              and t - self.last_pulse_t >= c.pulse_gap * v.period - 1e-9
+              and float(np.max(on, initial=0.0)) < win - 1e-12
+              and on[i] + tau <= win + 1e-12 and on[p] + tau <= win + 1e-12
+              and float(np.linalg.norm(self.prev[1])) < c.rate_limit / 2)
+        if ok:
+            on[i] += tau
+            on[p] += tau
+            self.last_pulse_t = t
+            self.pulses.append((t, i + 1, p + 1))
+            self.want = -1
+        return on
+
     def update(self, t: float, on_times: np.ndarray | None, mask: np.ndarray, omega: np.ndarray,
-               att=None, pos_inn=None, pos_S: float = math.nan) -> None:
+               att=None, pos_inn=None, pos_S: float = math.nan, pos_K=None) -> None:
         """One period ending at ``t`` [s sim]: ``on_times`` [s] the period's commanded on-times (None
         for the estimator's first call), ``mask`` the known-failed mask the estimator used,
         ``omega`` the estimator's body rate at the period end [rad/s] (3 or 1 values); ``att`` its
-        attitude then (quaternion or [theta]), ``pos_inn`` [m] / ``pos_S`` [m^2] the position fix's
-        innovation and variance of this period (None: no fix this period)."""
+        attitude then (quaternion or [theta]), ``pos_inn`` [m] / ``pos_S`` [m^2] / ``pos_K`` the
+        position fix's innovation, its variance and the filter gain [r, v(, d)] of this period (None:
+        no fix this period)."""
         att_start, self.prev_att = self.prev_att, (None if att is None else np.asarray(att, float).copy())
         w = np.asarray(omega, float).reshape(self.m)
         n_c, m_c = self._coast(on_times, mask)
@@ -202,6 +275,28 @@ class FDI:
                             + (c.inertia_sigma * T * wjk / J) ** 2 * jj)
         r = (w - prev[1]) - pred
         self.r_last = r
+        # translation: per hypothesis the impulse the filter did not model, (2, n, nax, 3) [m, m/s, 0]
+        nax, n = self.nax, v.n_thrusters
+        dz = np.zeros((2, n, nax, 3))
+        if att_start is not None:
+            R = body_to_inertial(att_start if v.dof == 6 else att_start[0])
+            d = (R @ v.directions[:, :nax].T).T  # (n, nax) inertial force directions
+            A = v.peak_thrust / v.mass
+            te = np.where(mask, 0.0, np.asarray(on_times, float))  # the filter's on-times
+            dz[0, :, :, 0] = -A * d * (te * (T - te / 2))[:, None]
+            dz[0, :, :, 1] = -A * d * te[:, None]
+            dz[1, :, :, 0] = A * d * (T * T / 2 - te * (T - te / 2))[:, None]
+            dz[1, :, :, 1] = A * d * (T - te)[:, None]
+        # the faults already isolated, propagated through the filter and taken out of the innovation
+        self.e_known = self.e_known @ self.Fz.T + dz[0][self.stuck_off].sum(axis=0) + dz[1][on].sum(axis=0)
+        fresh = pos_inn is not None and pos_K is not None and pos_S > 0
+        Kg = np.zeros(3)
+        nu = np.zeros(nax)
+        if fresh:
+            Kg[:len(pos_K)] = np.asarray(pos_K, float)
+            mu = self.e_known[:, 0].copy()
+            nu = np.asarray(pos_inn, float)[:nax] - mu
+            self.e_known = self.e_known - mu[:, None] * Kg[None, :]
         if max(np.linalg.norm(w), np.linalg.norm(prev[1])) > c.rate_limit:
             self.held += 1
             self.buf.clear()
@@ -213,18 +308,16 @@ class FDI:
         # the period start to the coast mean time m_k (the previous coast had no extra thrust)
         sig = np.stack([-g, alpha_on - g])
         sig_first = np.stack([-g, self.a * m_c - g])
-        # translation at the onset of a stuck-on valve: LLR of the fix's innovation (see the module doc)
-        tr = np.zeros(v.n_thrusters)
-        if pos_inn is not None and att_start is not None and pos_S > 0:
-            nax = 3 if v.dof == 6 else 2
-            R = body_to_inertial(att_start if v.dof == 6 else att_start[0])
-            d = (R @ v.directions[:, :nax].T).T  # (n, n_axes) inertial force directions
-            s_r = (v.peak_thrust / v.mass) * d * (T * T / 2 - tau * (T - tau / 2))[:, None]
-            nu = np.asarray(pos_inn, float)[:nax]
-            tr = (s_r @ nu) / pos_S - 0.5 * np.sum(s_r * s_r, axis=1) / pos_S
-        self.buf.append({"t": t, "t0": t - T, "r": r, "Si": Si, "sig": sig, "sig_first": sig_first, "tr": tr})
+        self.buf.append({"t": t, "t0": t - T, "r": r, "Si": Si, "sig": sig, "sig_first": sig_first,
+                         "fresh": fresh, "nu": nu, "Sr": float(pos_S) if fresh else 1.0, "K": Kg, "dz": dz})
         self.buf = self.buf[-max(c.W, c.W_iso):]
         D = self.D = sum(float(b["r"] @ b["Si"] @ b["r"]) for b in self.buf[-c.W:])
+        # excitation bookkeeping: this period's stuck-off signature energy per thruster
+        energy = np.einsum("ni,ij,nj->n", g, Si, g)
+        self.judged[energy >= c.judge_d2] = t
+        cand = ((self.health == "nominal") & (np.asarray(on_times, float) > 0) & (energy < c.judge_d2)
+                & (t - self.judged > c.judge_periods * T - 1e-9) & (self.partner >= 0))
+        self.want = int(np.argmin(np.where(cand, self.judged, np.inf))) if np.any(cand) else -1
         was, self.alarm = self.alarm, D > self.threshold
         if self.alarm and not was:
             self.alarms.append(t)
@@ -232,6 +325,29 @@ class FDI:
             self._isolate(t, c.llr)
         elif self._isolate(t, c.llr_quiet):
             self.alarms.append(t)  # small firings accumulated: the isolation is the detection
+
+    def _translation(self, buf: list[dict]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Translation quadratic terms over the window: nominal's per period (K,), each onset's sum
+        over its periods (K, 2, n), and each onset's filter state error at the end (K, 2, n, nax, 3)."""
+        K = len(buf)
+        E = np.zeros((K,) + buf[0]["dz"].shape)
+        Q = np.zeros((K,) + buf[0]["dz"].shape[:2])
+        q0 = np.zeros(K)
+        e2 = self.cfg.impulse_sigma ** 2
+        for k, b in enumerate(buf):
+            E[:k + 1] = E[:k + 1] @ self.Fz.T + b["dz"]
+            if not b["fresh"]:
+                continue
+            mu = E[:k + 1, :, :, :, 0]  # (onsets, 2, n, nax)
+            dd = b["nu"] - mu
+            Sr = b["Sr"]
+            q = dd * dd / Sr
+            Sh = Sr + e2 * mu[:, 1] * mu[:, 1]  # stuck-on: its own thrust uncertainty
+            q[:, 1] = dd[:, 1] * dd[:, 1] / Sh + np.log1p(e2 * mu[:, 1] * mu[:, 1] / Sr)
+            Q[:k + 1] += q.sum(axis=-1)
+            q0[k] = float(b["nu"] @ b["nu"]) / Sr
+            E[:k + 1] = E[:k + 1] - mu[..., None] * b["K"]
+        return q0, Q, E
 
     def _isolate(self, t: float, llr: float) -> bool:
         """Likelihood over (thruster, mode, onset) in the isolation window; declare the best when
@@ -255,13 +371,14 @@ class FDI:
             ss = np.einsum("kni,kni->kn", sg, Ss)
             ds = np.einsum("kni,kni->kn", dd, Ss)
             q[:, 1, :] += -e2 * ds * ds / (1.0 + e2 * ss) + np.log1p(e2 * ss)
-        q1[:, 1, :] -= 2.0 * np.stack([b["tr"] for b in buf])  # stuck-on onset: the translation LLR
+        q0t, Qt, E = self._translation(buf)
+        q0 = q0 + q0t
         K = len(buf)
-        # onset o: periods < o nominal, o the onset period, > o faulty;
-        # L = -1/2 (sum_{j<o} q0 + q1_o + sum_{j>o} qh)
+        # onset o: periods < o nominal, o the onset period, > o faulty (rate), >= o faulty (translation);
+        # L = -1/2 (sum_{j<o} q0 + q1_o + sum_{j>o} qh + Qt_o)
         c0 = np.concatenate([[0.0], np.cumsum(q0)])  # prefix sums of q0
         ch = np.concatenate([np.zeros((1,) + qh.shape[1:]), np.cumsum(qh[::-1], axis=0)])[::-1]  # suffix
-        L = -0.5 * (c0[:K, None, None] + q1 + ch[1:K + 1])  # (onset, mode, thruster)
+        L = -0.5 * (c0[:K, None, None] + q1 + ch[1:K + 1] + Qt)  # (onset, mode, thruster)
         Lb = np.max(L, axis=0)  # (mode, thruster)
         # onsets before the thruster's first informative period tie (up to rounding): the latest onset
         # within ONSET_TIE_NATS of the best, so the estimate does not hang on the last bits
@@ -273,9 +390,14 @@ class FDI:
         mode, i = np.unravel_index(int(np.argmax(Lb)), Lb.shape)
         margin = float(flat[0] - max(L_nom, flat[1]))
         if margin <= llr:
+            # ambiguous: the leader explains the data but not better than the runner-up: test it
+            if flat[0] - L_nom > llr and mode == 0 and self.partner[i] >= 0:
+                self.want = int(i)
             return False
         self.health[i] = HEALTH[1 + mode]
         self.isolations.append(Isolation(int(i) + 1, HEALTH[1 + mode], t, buf[best_o[mode, i]]["t0"], margin))
+        self.e_known = self.e_known + E[best_o[mode, i], mode, i]
         self.buf.clear()
         self.alarm = False
+        self.want = -1
         return True

@@ -61,6 +61,7 @@ struct estimator {
     double rate[3];
     double att_y[3], att_S[3][3]; /**< last attitude innovation and its covariance */
     double pos_inn[3], pos_S;     /**< last position innovation and its variance */
+    double pos_K[3];              /**< that update's gain [r, v, d] (d: 0 without the disturbance state) */
     bool pos_fresh;               /**< the last step's fix updated the translation filter */
     uint32_t samples;
 };

@@ -14,9 +14,17 @@
  *                   h = (thruster, stuck-off | stuck-on, onset); the best (thruster, mode) is
  *                   declared when it leads nominal and every other one by llr (alarm) or
  *                   llr_quiet (no alarm) nats. A stuck-on hypothesis's covariance includes its
- *                   own thrust uncertainty (S + s_t^2 s s^T), and at its onset period the position
- *                   fix's innovation nu (variance S_r) adds nu^T s_i / S_r - |s_i|^2 / (2 S_r),
- *                   s_i = F/m R d_i (T^2/2 - tau_i (T - tau_i/2)) (same-torque thrusters differ here).
+ *                   own thrust uncertainty (S + s_t^2 s s^T).
+ *   translation     every hypothesis: the impulse the estimator's translation filter did not model,
+ *                   dz = -A R d_i [tau (T - tau/2), tau] (stuck-off), A R d_i [T^2/2 - tau (T -
+ *                   tau/2), T - tau] (stuck-on), propagated as the filter's state error
+ *                   e- = F e+ + dz, mu = e-[r] in the fix innovation, e+ = e- - K mu; each fix adds
+ *                   |nu - mu|^2 / S_r (stuck-on: S_r + s_t^2 mu^2 per axis, with its log-det).
+ *                   Faults already isolated are taken out of nu the same way (e_known).
+ *   excitation      a thruster commanded too briefly to judge (energy < judge_d2, none above it
+ *                   for judge_periods) or the leader of an ambiguous set gets a test pulse with
+ *                   its balanced partner (opposite force and torque) in the next period
+ *                   (fdi_excite; bounds in satellite_fw/gnc/fdi.py's module doc).
  * Tuning (W, W_iso, thresholds, noise) is generated from satellite_fw.gnc.fdi.fdi_config (vehicle
  * TOML) into struct tfr_vehicle.fdi. Pure, fixed memory (no heap), O(W_iso n m^2) per period.
  */
@@ -39,7 +47,11 @@ struct fdi_period {
     double Si[3][3];                           /**< S^-1 [(rad/s)^-2] */
     double sig[2][TFR_MAX_THRUSTERS][3];       /**< [mode][thruster] signature, fault all period */
     double sig_first[2][TFR_MAX_THRUSTERS][3]; /**< the same as the onset period */
-    double tr[TFR_MAX_THRUSTERS];              /**< stuck-on onset here: translation LLR [nats] */
+    bool fresh;                                /**< this period had a position fix */
+    double nu[3];                              /**< its innovation less the known faults' part [m] */
+    double Sr;                                 /**< its variance [m^2] (1 without a fix) */
+    double K[3];                               /**< the filter gain [r, v, d] */
+    double dz[2][TFR_MAX_THRUSTERS][3][3];     /**< [mode][thruster][axis] unmodelled [dr, dv, 0] */
 };
 
 struct fdi {
@@ -64,6 +76,13 @@ struct fdi {
     double iso_margin[TFR_MAX_THRUSTERS];  /**< log-likelihood margin over the runner-up [nats] */
     int n_iso;
     uint32_t held;                    /**< periods held above the rate limit */
+    double e_known[3][3];             /**< translation filter error of the isolated faults [axis][r, v, d] */
+    int partner[TFR_MAX_THRUSTERS];   /**< balanced partner (opposite force and torque), -1: none */
+    double pulse_s[TFR_MAX_THRUSTERS]; /**< test pulse on-time [s] */
+    double judged[TFR_MAX_THRUSTERS]; /**< last period end a thruster was judged [s], -INF: never */
+    int want;                         /**< thruster (0-based) to pulse next, -1: none */
+    double last_pulse_t;              /**< start of the last pulsed period [s], -INF: none */
+    uint32_t n_pulses;                /**< test pulses fired */
 };
 
 void fdi_init(struct fdi *f, const struct tfr_vehicle *v);
@@ -73,10 +92,18 @@ void fdi_init(struct fdi *f, const struct tfr_vehicle *v);
  * the estimator's first step), mask the known-failed bits the estimator used, omega[m] the
  * estimator's rate at the period end [rad/s], att its attitude then (quaternion scalar last, 3DOF
  * att[0] = theta; NULL: none), pos_inn[n_axes] [m] / pos_S [m^2] this period's position-fix
- * innovation and variance (NULL: no fix). Returns the 1-based thruster isolated in this call, or 0.
+ * innovation and variance, pos_K[3] that update's gain (either NULL: no fix). Returns the 1-based
+ * thruster isolated in this call, or 0.
  */
 int fdi_update(struct fdi *f, double t, const double *on_times, uint16_t mask, const double *omega,
-               const double *att, const double *pos_inn, double pos_S);
+               const double *att, const double *pos_inn, double pos_S, const double *pos_K);
+
+/**
+ * The period starting at t [s sim]: adds the pending test pulse to on_times[n_thrusters] [s] in place
+ * when its bounds allow (fdi.py FDI.excite), never on a valve in mask (known failed). Returns 1 if a
+ * pulse was added, else 0.
+ */
+int fdi_excite(struct fdi *f, double t, double *on_times, uint16_t mask);
 
 /** Bits of the thrusters isolated in the given health state (bit i = thruster i+1). */
 uint16_t fdi_bits(const struct fdi *f, enum fdi_health h);

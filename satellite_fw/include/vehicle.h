@@ -29,6 +29,11 @@ struct tfr_fdi_consts {
     double llr, llr_quiet;       /**< isolation margins after an alarm / without one [nats] */
     double rate_limit;           /**< [rad/s] above this the FDI holds */
     double onset_tie_nats;       /**< onsets this close in log-likelihood tie: the latest is taken */
+    double judge_d2;             /**< a period's stuck-off signature energy that judges a thruster */
+    int judge_periods;           /**< how long a judgement lasts [periods] */
+    double pulse_d2;             /**< test pulse target energy */
+    double pulse_max_s;          /**< longest test pulse [s] */
+    int pulse_gap;               /**< periods between test pulses */
 };
 
 struct tfr_vehicle {

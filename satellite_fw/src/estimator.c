@@ -277,6 +277,9 @@ static void update(struct estimator *e, const double *r_meas)
         if (e->dist) e->z[ax][2] += inn * K2;
     }
     e->pos_S = S;
+    e->pos_K[0] = K0;
+    e->pos_K[1] = K1;
+    e->pos_K[2] = e->dist ? K2 : 0.0;
     if (e->dist) {
         /* P = (I - K H) P, H = [1, 0, 0]: row i -= K_i P[0][.] */
         double K[3] = {K0, K1, K2}, P0[3] = {e->P[0][0], e->P[0][1], e->P[0][2]};

@@ -19,6 +19,53 @@ void fdi_init(struct fdi *f, const struct tfr_vehicle *v)
     f->last_alarm_t = NAN;
     f->D = NAN;
     for (int i = 0; i < TFR_MAX_THRUSTERS; i++) f->iso_t[i] = f->iso_onset[i] = f->iso_margin[i] = NAN;
+    /* excitation: the balanced partner (opposite direction and torque) and the pulse on-time
+     * tau_x = sqrt(pulse_d2) s0 / |a_i| rounded up to the quantum, at most pulse_max_s */
+    const struct tfr_fdi_consts *c = &v->fdi;
+    double s0 = c->sigma_gyro * sqrt(2.0 / c->n_gyro), q = v->on_time_quantum_s;
+    for (int i = 0; i < v->n_thrusters; i++) {
+        f->partner[i] = -1;
+        for (int j = 0; j < v->n_thrusters && f->partner[i] < 0; j++) {
+            bool opp = true;
+            for (int k = 0; k < 3; k++)
+                opp = opp && fabs(v->direction[j][k] + v->direction[i][k]) < 1e-9 &&
+                      fabs(v->torque_per_n_m[j][k] + v->torque_per_n_m[i][k]) < 1e-9;
+            if (opp) f->partner[i] = j;
+        }
+        double an = 0.0;
+        for (int j = 0; j < f->m; j++) an += f->a[i][j] * f->a[i][j];
+        an = sqrt(an);
+        double raw = an > 0 ? sqrt(c->pulse_d2) * s0 / an : c->pulse_max_s;
+        double tau = ceil(raw / q - 1e-9) * q;
+        f->pulse_s[i] = tau < c->pulse_max_s ? tau : c->pulse_max_s;
+        f->judged[i] = -INFINITY;
+    }
+    f->want = -1;
+    f->last_pulse_t = -INFINITY;
+}
+
+int fdi_excite(struct fdi *f, double t, double *on, uint16_t mask)
+{
+    const struct tfr_vehicle *v = f->v;
+    const struct tfr_fdi_consts *c = &v->fdi;
+    int i = f->want;
+    if (i < 0 || !f->have_prev) return 0;
+    int p = f->partner[i];
+    double tau = f->pulse_s[i], win = v->window_s, mx = 0.0, nw = 0.0;
+    for (int j = 0; j < v->n_thrusters; j++)
+        if (on[j] > mx) mx = on[j];
+    for (int j = 0; j < f->m; j++) nw += f->prev_w[j] * f->prev_w[j];
+    bool ok = p >= 0 && f->health[i] == FDI_NOMINAL && f->health[p] == FDI_NOMINAL && !(mask >> i & 1u) &&
+              !(mask >> p & 1u) &&
+              t - f->last_pulse_t >= c->pulse_gap * v->period_s - 1e-9 && mx < win - 1e-12 &&
+              on[i] + tau <= win + 1e-12 && on[p] + tau <= win + 1e-12 && sqrt(nw) < c->rate_limit / 2;
+    if (!ok) return 0;
+    on[i] += tau;
+    on[p] += tau;
+    f->last_pulse_t = t;
+    f->n_pulses++;
+    f->want = -1;
+    return 1;
 }
 
 uint16_t fdi_bits(const struct fdi *f, enum fdi_health h)
@@ -79,6 +126,47 @@ static void cross(const double *a, const double *b, double *c)
     c[2] = a[0] * b[1] - a[1] * b[0];
 }
 
+/* The translation filter's transition F (with the disturbance state; K_d = 0 without it): e F^T */
+static void prop_F(double T, double e[3])
+{
+    double r = e[0] * 1.0 + e[1] * T + e[2] * (T * T / 2), vv = e[0] * 0.0 + e[1] * 1.0 + e[2] * T;
+    double d = e[0] * 0.0 + e[1] * 0.0 + e[2] * 1.0;
+    e[0] = r;
+    e[1] = vv;
+    e[2] = d;
+}
+
+/* Translation terms of onset o over periods o..K-1 of the window b: the filter state error of each
+ * hypothesis e- = F e+ + dz, mu = e-[0] in the fix innovation, e+ = e- - K mu (e = 0 before o); each
+ * fix adds sum over axes of (nu - mu)^2 / S_r (stuck-on: / (S_r + s_t^2 mu^2), + log1p(s_t^2 mu^2 / S_r))
+ * to Q[mode][thruster]; e ends as the state error after period K-1. */
+static void translation_onset(const struct fdi *f, const struct fdi_period *b, int K, int o,
+                              double Q[2][TFR_MAX_THRUSTERS], double e[2][TFR_MAX_THRUSTERS][3][3])
+{
+    const struct tfr_vehicle *v = f->v;
+    int n = v->n_thrusters, nax = v->n_axes;
+    double e2 = v->fdi.impulse_sigma * v->fdi.impulse_sigma, T = v->period_s;
+    memset(e, 0, sizeof(double) * 2 * TFR_MAX_THRUSTERS * 9);
+    for (int a = 0; a < 2; a++)
+        for (int i = 0; i < n; i++) Q[a][i] = 0.0;
+    for (int k = o; k < K; k++)
+        for (int a = 0; a < 2; a++)
+            for (int i = 0; i < n; i++) {
+                double q = 0.0;
+                for (int ax = 0; ax < nax; ax++) {
+                    double *x = e[a][i][ax];
+                    prop_F(T, x);
+                    for (int j = 0; j < 3; j++) x[j] = x[j] + b[k].dz[a][i][ax][j];
+                    if (!b[k].fresh) continue;
+                    double mu = x[0], dd = b[k].nu[ax] - mu;
+                    if (a == 1) q += dd * dd / (b[k].Sr + e2 * mu * mu) + log1p(e2 * mu * mu / b[k].Sr);
+                    else q += dd * dd / b[k].Sr;
+                    for (int j = 0; j < 3; j++) x[j] = x[j] - mu * b[k].K[j];
+                }
+                if (b[k].fresh) Q[a][i] += q;
+            }
+}
+
 /* Likelihood over (thruster, mode, onset) in the isolation window: with q0_j = r^T Si r and
  * q_h,j = (r - s)^T Si (r - s) (q1: the onset-period signature), onset o gives
  *   L = -1/2 (sum_{j<o} q0_j + q1_o + sum_{j>o} q_h,j);
@@ -92,8 +180,16 @@ static int isolate(struct fdi *f, double t, double llr)
     double e2 = v->fdi.impulse_sigma * v->fdi.impulse_sigma;
     const struct fdi_period *b = &f->buf[f->n_buf - K];
     double c0[FDI_MAX_BUF + 1], q1[FDI_MAX_BUF][2][TFR_MAX_THRUSTERS], ch[FDI_MAX_BUF + 1][2][TFR_MAX_THRUSTERS];
+    /* nominal per period: rate r^T Si r plus translation |nu|^2 / S_r */
     c0[0] = 0.0;
-    for (int k = 0; k < K; k++) c0[k + 1] = c0[k] + quad(m, b[k].r, (double(*)[3])b[k].Si);
+    for (int k = 0; k < K; k++) {
+        double qt = 0.0;
+        if (b[k].fresh) {
+            for (int ax = 0; ax < v->n_axes; ax++) qt += b[k].nu[ax] * b[k].nu[ax];
+            qt = qt / b[k].Sr;
+        }
+        c0[k + 1] = c0[k] + (quad(m, b[k].r, (double(*)[3])b[k].Si) + qt);
+    }
     for (int a = 0; a < 2; a++)
         for (int i = 0; i < n; i++) ch[K][a][i] = 0.0;
     for (int k = K - 1; k >= 0; k--) /* suffix sums, accumulated from the end */
@@ -107,20 +203,21 @@ static int isolate(struct fdi *f, double t, double llr)
                 double qd = quad(m, d, (double(*)[3])b[k].Si), qd1 = quad(m, d1, (double(*)[3])b[k].Si);
                 if (a == 1) { /* stuck-on: covariance S + s_t^2 s s^T (Sherman-Morrison, log det) */
                     qd += on_correction(m, b[k].r, b[k].sig[1][i], (double(*)[3])b[k].Si, e2);
-                    qd1 += on_correction(m, b[k].r, b[k].sig_first[1][i], (double(*)[3])b[k].Si, e2) - 2.0 * b[k].tr[i];
+                    qd1 += on_correction(m, b[k].r, b[k].sig_first[1][i], (double(*)[3])b[k].Si, e2);
                 }
                 ch[k][a][i] = (k == K - 1 ? 0.0 : ch[k + 1][a][i]) + qd;
                 q1[k][a][i] = qd1;
             }
-    double Lb[2][TFR_MAX_THRUSTERS];
+    double Lb[2][TFR_MAX_THRUSTERS], Qt[FDI_MAX_BUF][2][TFR_MAX_THRUSTERS], e[2][TFR_MAX_THRUSTERS][3][3];
     int best_o[2][TFR_MAX_THRUSTERS];
+    for (int o = 0; o < K; o++) translation_onset(f, b, K, o, Qt[o], e);
     for (int a = 0; a < 2; a++)
         for (int i = 0; i < n; i++) {
             best_o[a][i] = 0;
             Lb[a][i] = -INFINITY;
             double L[FDI_MAX_BUF];
             for (int o = 0; o < K; o++) {
-                L[o] = -0.5 * (c0[o] + q1[o][a][i] + ch[o + 1][a][i]);
+                L[o] = -0.5 * (c0[o] + q1[o][a][i] + ch[o + 1][a][i] + Qt[o][a][i]);
                 if (L[o] > Lb[a][i]) Lb[a][i] = L[o];
             }
             /* onsets before the first informative period tie up to rounding: the latest one within
@@ -147,7 +244,14 @@ static int isolate(struct fdi *f, double t, double llr)
             }
         }
     double margin = first - (L_nom > second ? L_nom : second);
-    if (!(margin > llr)) return 0;
+    if (!(margin > llr)) {
+        /* ambiguous: the leader explains the data but not better than the runner-up: test it */
+        if (first - L_nom > llr && ba == 0 && f->partner[bi] >= 0) f->want = bi;
+        return 0;
+    }
+    translation_onset(f, b, K, best_o[ba][bi], Qt[0], e); /* the winner's filter error joins e_known */
+    for (int ax = 0; ax < v->n_axes; ax++)
+        for (int j = 0; j < 3; j++) f->e_known[ax][j] = f->e_known[ax][j] + e[ba][bi][ax][j];
     f->health[bi] = (uint8_t)(1 + ba);
     f->iso_t[bi] = t;
     f->iso_onset[bi] = b[best_o[ba][bi]].t0;
@@ -155,11 +259,12 @@ static int isolate(struct fdi *f, double t, double llr)
     f->n_iso++;
     f->n_buf = 0;
     f->alarm = false;
+    f->want = -1;
     return bi + 1;
 }
 
 int fdi_update(struct fdi *f, double t, const double *on_times, uint16_t mask, const double *omega,
-               const double *att, const double *pos_inn, double pos_S)
+               const double *att, const double *pos_inn, double pos_S, const double *pos_K)
 {
     const struct tfr_vehicle *v = f->v;
     const struct tfr_fdi_consts *c = &v->fdi;
@@ -235,6 +340,47 @@ int fdi_update(struct fdi *f, double t, const double *on_times, uint16_t mask, c
     }
     for (int j = 0; j < m; j++) p.r[j] = (w[j] - pw[j]) - pred[j];
     memcpy(f->r_last, p.r, sizeof p.r);
+    /* translation: per hypothesis the impulse the filter did not model (filter on-times te: the mask
+     * it used), stuck-off -A R d_i [te (T - te/2), te], stuck-on A R d_i [T^2/2 - te (T - te/2), T - te] */
+    int nax = v->n_axes;
+    memset(p.dz, 0, sizeof p.dz);
+    if (had_att) {
+        double R[3][3], A = v->peak_thrust_n / v->mass_kg;
+        vehicle_body_to_inertial(v, att_start, R);
+        for (int i = 0; i < n; i++) {
+            double te = (mask >> i & 1u) ? 0.0 : on_times[i];
+            for (int ax = 0; ax < nax; ax++) {
+                double d = 0.0;
+                for (int c2 = 0; c2 < nax; c2++) d += R[ax][c2] * v->direction[i][c2];
+                p.dz[0][i][ax][0] = -A * d * (te * (T - te / 2));
+                p.dz[0][i][ax][1] = -A * d * te;
+                p.dz[1][i][ax][0] = A * d * (T * T / 2 - te * (T - te / 2));
+                p.dz[1][i][ax][1] = A * d * (T - te);
+            }
+        }
+    }
+    /* the faults already isolated, propagated through the filter and taken out of the innovation */
+    for (int ax = 0; ax < nax; ax++) {
+        double so[3] = {0, 0, 0}, sn[3] = {0, 0, 0};
+        for (int i = 0; i < n; i++)
+            for (int j = 0; j < 3; j++) {
+                if (f->health[i] == FDI_STUCK_OFF) so[j] += p.dz[0][i][ax][j];
+                if (f->health[i] == FDI_STUCK_ON) sn[j] += p.dz[1][i][ax][j];
+            }
+        prop_F(T, f->e_known[ax]);
+        for (int j = 0; j < 3; j++) f->e_known[ax][j] = (f->e_known[ax][j] + so[j]) + sn[j];
+    }
+    p.fresh = pos_inn != NULL && pos_K != NULL && pos_S > 0;
+    p.Sr = p.fresh ? pos_S : 1.0;
+    if (p.fresh)
+        for (int ax = 0; ax < nax; ax++) {
+            double mu = f->e_known[ax][0];
+            p.nu[ax] = pos_inn[ax] - mu;
+            for (int j = 0; j < 3; j++) {
+                p.K[j] = pos_K[j];
+                f->e_known[ax][j] = f->e_known[ax][j] - mu * p.K[j];
+            }
+        }
     double nw = 0.0, np = 0.0;
     for (int j = 0; j < m; j++) {
         nw += w[j] * w[j];
@@ -257,24 +403,6 @@ int fdi_update(struct fdi *f, double t, const double *on_times, uint16_t mask, c
             p.sig[1][i][j] = alpha_on[i][j] - g[i][j];
             p.sig_first[1][i][j] = f->a[i][j] * m_c - g[i][j];
         }
-    /* translation at the onset of a stuck-on valve: s_i = F/m R d_i (T^2/2 - tau_i (T - tau_i/2)) */
-    if (pos_inn != NULL && had_att && pos_S > 0) {
-        double R[3][3];
-        vehicle_body_to_inertial(v, att_start, R);
-        for (int i = 0; i < n; i++) {
-            double tau = f->health[i] == FDI_STUCK_OFF ? 0.0 : on_times[i];
-            double k = (v->peak_thrust_n / v->mass_kg) * (T * T / 2 - tau * (T - tau / 2));
-            double sn = 0.0, s2 = 0.0;
-            for (int ax = 0; ax < v->n_axes; ax++) {
-                double d = 0.0;
-                for (int c2 = 0; c2 < v->n_axes; c2++) d += R[ax][c2] * v->direction[i][c2];
-                double sr = k * d;
-                sn += sr * pos_inn[ax];
-                s2 += sr * sr;
-            }
-            p.tr[i] = sn / pos_S - 0.5 * s2 / pos_S;
-        }
-    }
     p.t = t;
     p.t0 = t - T;
     int keep = c->W > c->W_iso ? c->W : c->W_iso;
@@ -287,6 +415,19 @@ int fdi_update(struct fdi *f, double t, const double *on_times, uint16_t mask, c
     for (int k = f->n_buf > c->W ? f->n_buf - c->W : 0; k < f->n_buf; k++)
         D += quad(m, f->buf[k].r, f->buf[k].Si);
     f->D = D;
+    /* excitation bookkeeping: this period's stuck-off signature energy g_i^T Si g_i per thruster */
+    f->want = -1;
+    double best = INFINITY;
+    for (int i = 0; i < n; i++) {
+        double en = quad(m, g[i], p.Si);
+        if (en >= c->judge_d2) f->judged[i] = t;
+        bool cand = f->health[i] == FDI_NOMINAL && on_times[i] > 0 && en < c->judge_d2 &&
+                    t - f->judged[i] > c->judge_periods * T - 1e-9 && f->partner[i] >= 0;
+        if (cand && f->judged[i] < best) {
+            best = f->judged[i];
+            f->want = i;
+        }
+    }
     bool was = f->alarm;
     f->alarm = D > c->threshold;
     if (f->alarm && !was) {

@@ -190,7 +190,7 @@ static bool step_estimate(struct loop *l, const struct loop_in *in, struct loop_
     /* 3b. FDI on this estimate: stuck-off joins the detected mask and a request goes up at once */
     uint32_t n_alarms = l->fdi.n_alarms;
     int got = fdi_update(&l->fdi, in->t, l->have_last_on ? l->last_on : NULL, l->failed, l->est.rate, l->est.q,
-                         l->est.pos_fresh ? l->est.pos_inn : NULL, l->est.pos_S);
+                         l->est.pos_fresh ? l->est.pos_inn : NULL, l->est.pos_S, l->est.pos_fresh ? l->est.pos_K : NULL);
     if (l->fdi.n_alarms != n_alarms) event_add(out, LOOP_EV_FDI_ALARM, 0, 0, 0, 0, 0);
     if (got) {
         event_add(out, LOOP_EV_FDI, (uint32_t)got, l->fdi.health[got - 1], 0, 0, 0);
@@ -311,6 +311,8 @@ static void step_telemetry(struct loop *l, const struct loop_in *in, struct loop
     for (int i = 0; i < v->n_thrusters; i++)
         if (l->failed >> i & 1u) out->on_times[i] = 0.0;
     for (int i = v->n_thrusters; i < TFR_MAX_THRUSTERS; i++) out->on_times[i] = 0.0;
+    /* the FDI's test pulse (balanced pair; fdi_excite), outside the safe modes */
+    if (mode != SAT_SAFE_FALLBACK && mode != SAT_SAFE_NULL) fdi_excite(&l->fdi, in->t, out->on_times, l->failed);
     if (mode != l->mode) event_add(out, LOOP_EV_MODE, mode, 0, 0, 0, 0);
     l->mode = out->mode = mode;
     memcpy(l->last_on, out->on_times, sizeof l->last_on);

@@ -81,7 +81,9 @@ def vehicle_c(name: str) -> str:
                 .inertia_sigma = {_f(fc.inertia_sigma)}, .W = {fc.W}, .W_iso = {fc.W_iso},
                 .threshold = {_f(fdi.threshold)}, .llr = {_f(fc.llr)},
                 .llr_quiet = {_f(fc.llr_quiet)}, .rate_limit = {_f(fc.rate_limit)},
-                .onset_tie_nats = {_f(ONSET_TIE_NATS)}}},
+                .onset_tie_nats = {_f(ONSET_TIE_NATS)}, .judge_d2 = {_f(fc.judge_d2)},
+                .judge_periods = {fc.judge_periods}, .pulse_d2 = {_f(fc.pulse_d2)},
+                .pulse_max_s = {_f(fc.pulse_max_s)}, .pulse_gap = {fc.pulse_gap}}},
         .est_dist0_sigma_m_s2 = {_f(est.dist0_sigma)}, .est_dist_walk = {_f(est.dist_walk)},
         .mix = {{
         {mix_rows}}},
