@@ -13,23 +13,30 @@ can fail). tests/conftest.py checks no child survives.
 
 from __future__ import annotations
 
+import os
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from testbed.hil import scenario as scn
-from testbed.hil.orchestrator import run_hil
+from testbed.hil.orchestrator import FIRMWARE_BIN, run_hil
 from testbed.sim import SimOptions, run_sim
 
 DURATION_S = 30.0
 
 
-@pytest.mark.parametrize("controller,seed", [("piecewise", 1), ("pd-mix", 2)])
-def test_onboard_run_flies_the_offline_truth_to_the_bit(tmp_path, controller, seed):
+FIRMWARE = pytest.mark.skipif(not os.access(FIRMWARE_BIN, os.X_OK), reason="C firmware not built: make -C satellite_fw")
+
+
+@pytest.mark.parametrize("controller,seed,satellite", [("piecewise", 1, "emulated"), ("pd-mix", 2, "emulated"),
+                                                       pytest.param("piecewise", 1, "firmware", marks=FIRMWARE)])
+def test_onboard_run_flies_the_offline_truth_to_the_bit(tmp_path, controller, seed, satellite):
+    """The C firmware too: its arithmetic is the twin's to the bit here (seeds 0..4 over 300 s as well,
+    README), so the offline truth is its expected value as well."""
     sc = scn.with_overrides(scn.load(None), controller=controller, failed=(9,), duration_s=DURATION_S, seed=seed)
     assert sc.noise and sc.truth_errors and not sc.announce_failures and sc.clock.mode == "lockstep"
-    sc = replace(sc, satellite=replace(sc.satellite, kind="emulated"))
+    sc = replace(sc, satellite=replace(sc.satellite, kind=satellite))
     s = run_hil(sc, tmp_path / "hil")
     X = np.load(tmp_path / "hil" / "truth.npz")["X"]
     assert s["engage_period"] == 2
