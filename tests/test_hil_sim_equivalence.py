@@ -29,19 +29,23 @@ DURATION_S = 30.0
 FIRMWARE = pytest.mark.skipif(not os.access(FIRMWARE_BIN, os.X_OK), reason="C firmware not built: make -C satellite_fw")
 
 
-@pytest.mark.parametrize("controller,seed,satellite", [("piecewise", 1, "emulated"), ("pd-mix", 2, "emulated"),
-                                                       pytest.param("piecewise", 1, "firmware", marks=FIRMWARE)])
-def test_onboard_run_flies_the_offline_truth_to_the_bit(tmp_path, controller, seed, satellite):
+@pytest.mark.parametrize("controller,seed,satellite,announce", [
+    ("piecewise", 1, "emulated", False), ("pd-mix", 2, "emulated", False),
+    pytest.param("piecewise", 1, "firmware", False, marks=FIRMWARE)])
+def test_onboard_run_flies_the_offline_truth_to_the_bit(tmp_path, controller, seed, satellite, announce):
     """The C firmware too: its arithmetic is the twin's to the bit here (seeds 0..4 over 300 s as well,
-    README), so the offline truth is its expected value as well."""
-    sc = scn.with_overrides(scn.load(None), controller=controller, failed=(9,), duration_s=DURATION_S, seed=seed)
-    assert sc.noise and sc.truth_errors and not sc.announce_failures and sc.clock.mode == "lockstep"
+    README), so the offline truth is its expected value as well. Not announced (the default of `run`):
+    with --announce-failures the satellite's FDI still runs with its test pulses and its isolations join
+    the known mask, while `sim --announce-failures` replaces the FDI by the oracle (no pulses)."""
+    sc = scn.with_overrides(scn.load(None), controller=controller, failed=(9,), duration_s=DURATION_S, seed=seed,
+                            announce_failures=announce or None)
+    assert sc.noise and sc.truth_errors and sc.announce_failures == announce and sc.clock.mode == "lockstep"
     sc = replace(sc, satellite=replace(sc.satellite, kind=satellite))
     s = run_hil(sc, tmp_path / "hil")
     X = np.load(tmp_path / "hil" / "truth.npz")["X"]
     assert s["engage_period"] == 2
     opts = SimOptions(controller=controller, failed=(9,), duration_s=DURATION_S, seed=seed, noise=True,
-                      truth_errors=True, estimator="kf", delay_periods=4, announce=False,
+                      truth_errors=True, estimator="kf", delay_periods=4, announce=announce,
                       engage_period=s["engage_period"], can_frames=True)
     off = run_sim(opts)
     assert np.array_equal(X, off.X)
