@@ -97,6 +97,10 @@ CASES = {
                       failure_mode="stuck-on", duration_s=20.0),
     "6dof-on-8-mpc": dict(vehicle="6dof", controller="mpc", failed=(8,), failure_time_s=10.0,
                           failure_mode="stuck-on", duration_s=13.0, estimator="kf", seed=4),
+    "6dof-on-1-t0-mpc": dict(vehicle="6dof", controller="mpc", failed=(1,), failure_time_s=0.0,  # isolated
+                             failure_mode="stuck-on", duration_s=6.0, estimator="kf", seed=0),  # while held
+    "6dof-off-3-mpc": dict(vehicle="6dof", controller="mpc", failed=(3,), failure_time_s=10.0,  # a test pulse
+                           duration_s=60.0, estimator="kf", seed=1),
     "3dof-off-5": dict(vehicle="3dof", controller="pd-mix", failed=(5,), failure_time_s=5.0, duration_s=40.0),
     "3dof-on-2": dict(vehicle="3dof", controller="pd-mix", failed=(2,), failure_time_s=5.0,
                       failure_mode="stuck-on", duration_s=20.0),
@@ -146,6 +150,10 @@ def test_c_fdi_replays_the_python_verdicts(lib, case):
             assert c.n_pulses == len(py.pulses) and c.last_pulse_t == py.last_pulse_t, t
     assert c.n_iso == len(py.isolations)
     assert pulses == len(py.pulses)
+    if case == "6dof-on-1-t0-mpc":
+        assert py.held > 0 and py.isolations[0].t > 1.0  # declared while held, on the translation channel
+    if case == "6dof-off-3-mpc":
+        assert summary["fdi"]["pulses"] > 0  # the recorded on-times carry test pulses
     assert fresh > len(calls) // 2  # the translation channel had its inputs in most periods
     if kw.get("failed"):  # the isolation path was exercised: the injected thruster, in its mode
         (ev,) = summary["fdi"]["events"]

@@ -103,7 +103,8 @@ class FDIConfig:
     inertia of the vehicle's [truth] class). inertia_sigma : relative per-axis inertia error bound
     for the gyroscopic term (3 sigma of the [truth] class). rate_limit : above this body rate [rad/s] (a rotation
     of more than ~0.5 rad per period, e.g. a vehicle spun up by a stuck-on valve) the one-period
-    gyroscopic prediction is not trusted: the FDI holds (no test, no new isolation).
+    gyroscopic prediction is not trusted: no rate test; while no fault is known the isolation goes on
+    with the translation channel alone (and the rate periods still in its window), else the FDI holds.
     Excitation (module doc): judge_d2 : a period's stuck-off signature energy that judges a
     thruster [-]; judge_periods : how long a judgement lasts [periods]; pulse_d2 : the test pulse's
     target energy [-]; pulse_max_s : its longest on-time [s]; pulse_gap : periods between pulses."""
@@ -285,8 +286,13 @@ class FDI:
             te = np.where(mask, 0.0, np.asarray(on_times, float))  # the filter's on-times
             dz[0, :, :, 0] = -A * d * (te * (T - te / 2))[:, None]
             dz[0, :, :, 1] = -A * d * te[:, None]
-            dz[1, :, :, 0] = A * d * (T * T / 2 - te * (T - te / 2))[:, None]
-            dz[1, :, :, 1] = A * d * (T - te)[:, None]
+            # a valve open all period turns with the body: its mean direction, the chord of the
+            # directions at the period start and end (d where the end attitude is missing)
+            de = d if att is None else (body_to_inertial(self.prev_att if v.dof == 6 else self.prev_att[0])
+                                        @ v.directions[:, :nax].T).T
+            dm = 0.5 * (d + de)
+            dz[1, :, :, 0] = A * (dm * (T * T / 2) - d * (te * (T - te / 2))[:, None])
+            dz[1, :, :, 1] = A * (dm * T - d * te[:, None])
         # the faults already isolated, propagated through the filter and taken out of the innovation
         self.e_known = self.e_known @ self.Fz.T + dz[0][self.stuck_off].sum(axis=0) + dz[1][on].sum(axis=0)
         fresh = pos_inn is not None and pos_K is not None and pos_S > 0
@@ -297,13 +303,16 @@ class FDI:
             mu = self.e_known[:, 0].copy()
             nu = np.asarray(pos_inn, float)[:nax] - mu
             self.e_known = self.e_known - mu[:, None] * Kg[None, :]
-        if max(np.linalg.norm(w), np.linalg.norm(prev[1])) > c.rate_limit:
+        held = max(np.linalg.norm(w), np.linalg.norm(prev[1])) > c.rate_limit
+        if held:
             self.held += 1
-            self.buf.clear()
-            self.alarm = False
             self.D = math.nan
-            return
-        Si = np.linalg.inv(S)
+            if np.any(self.health != "nominal"):  # a known fault spinning the vehicle: hold
+                self.buf.clear()
+                self.alarm = False
+                return
+        # held: the rate channel is not trusted (no rate term, Si = 0); the translation channel goes on
+        Si = np.zeros((self.m, self.m)) if held else np.linalg.inv(S)
         # (2, n, m): stuck-off, stuck-on signatures; the onset period of a stuck-on valve: open from
         # the period start to the coast mean time m_k (the previous coast had no extra thrust)
         sig = np.stack([-g, alpha_on - g])
@@ -311,6 +320,13 @@ class FDI:
         self.buf.append({"t": t, "t0": t - T, "r": r, "Si": Si, "sig": sig, "sig_first": sig_first,
                          "fresh": fresh, "nu": nu, "Sr": float(pos_S) if fresh else 1.0, "K": Kg, "dz": dz})
         self.buf = self.buf[-max(c.W, c.W_iso):]
+        if held:
+            self.want = -1
+            if self.alarm:
+                self._isolate(t, c.llr)
+            elif self._isolate(t, c.llr_quiet):
+                self.alarms.append(t)
+            return
         D = self.D = sum(float(b["r"] @ b["Si"] @ b["r"]) for b in self.buf[-c.W:])
         # excitation bookkeeping: this period's stuck-off signature energy per thruster
         energy = np.einsum("ni,ij,nj->n", g, Si, g)

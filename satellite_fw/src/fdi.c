@@ -346,16 +346,22 @@ int fdi_update(struct fdi *f, double t, const double *on_times, uint16_t mask, c
     memset(p.dz, 0, sizeof p.dz);
     if (had_att) {
         double R[3][3], A = v->peak_thrust_n / v->mass_kg;
+        double Re[3][3];
         vehicle_body_to_inertial(v, att_start, R);
+        /* a valve open all period turns with the body: its mean direction, the chord of the start and
+         * end directions (the start's where the end attitude is missing) */
+        vehicle_body_to_inertial(v, att != NULL ? f->prev_att : att_start, Re);
         for (int i = 0; i < n; i++) {
             double te = (mask >> i & 1u) ? 0.0 : on_times[i];
             for (int ax = 0; ax < nax; ax++) {
-                double d = 0.0;
+                double d = 0.0, de = 0.0;
                 for (int c2 = 0; c2 < nax; c2++) d += R[ax][c2] * v->direction[i][c2];
+                for (int c2 = 0; c2 < nax; c2++) de += Re[ax][c2] * v->direction[i][c2];
+                double dm = 0.5 * (d + de);
                 p.dz[0][i][ax][0] = -A * d * (te * (T - te / 2));
                 p.dz[0][i][ax][1] = -A * d * te;
-                p.dz[1][i][ax][0] = A * d * (T * T / 2 - te * (T - te / 2));
-                p.dz[1][i][ax][1] = A * d * (T - te);
+                p.dz[1][i][ax][0] = A * (dm * (T * T / 2) - d * (te * (T - te / 2)));
+                p.dz[1][i][ax][1] = A * (dm * T - d * te);
             }
         }
     }
@@ -386,15 +392,23 @@ int fdi_update(struct fdi *f, double t, const double *on_times, uint16_t mask, c
         nw += w[j] * w[j];
         np += pw[j] * pw[j];
     }
-    if ((sqrt(nw) > sqrt(np) ? sqrt(nw) : sqrt(np)) > c->rate_limit) {
+    bool held = (sqrt(nw) > sqrt(np) ? sqrt(nw) : sqrt(np)) > c->rate_limit;
+    if (held) {
         f->held++;
-        f->n_buf = 0;
-        f->alarm = false;
         f->D = NAN;
-        return 0;
+        bool known = false;
+        for (int i = 0; i < n; i++) known = known || f->health[i] != FDI_NOMINAL;
+        if (known) { /* a known fault spinning the vehicle: hold */
+            f->n_buf = 0;
+            f->alarm = false;
+            return 0;
+        }
+        /* the rate channel is not trusted (Si = 0, memset above); the translation channel goes on */
+    } else if (m == 3) {
+        mat3_inv(S, p.Si);
+    } else {
+        p.Si[0][0] = 1.0 / S[0][0];
     }
-    if (m == 3) mat3_inv(S, p.Si);
-    else p.Si[0][0] = 1.0 / S[0][0];
     /* signatures: stuck-off s = -g_i; stuck-on s = a_i (T + m_{k+1} - m_k) - g_i, at the onset
      * period a_i m_{k+1} - g_i (open from the period start) */
     for (int i = 0; i < n; i++)
@@ -411,6 +425,16 @@ int fdi_update(struct fdi *f, double t, const double *on_times, uint16_t mask, c
         f->n_buf--;
     }
     f->buf[f->n_buf++] = p;
+    if (held) {
+        f->want = -1;
+        if (f->alarm) return isolate(f, t, c->llr);
+        int got = isolate(f, t, c->llr_quiet);
+        if (got) {
+            f->n_alarms++;
+            f->last_alarm_t = t;
+        }
+        return got;
+    }
     double D = 0.0;
     for (int k = f->n_buf > c->W ? f->n_buf - c->W : 0; k < f->n_buf; k++)
         D += quad(m, f->buf[k].r, f->buf[k].Si);
