@@ -152,3 +152,25 @@ def test_tuned_keeps_near_feasible_best_guess_over_restart():
     assert max(errors(6, xx, x_ref)[1] for xx in res.X) <= 5.0
     assert np.all(res.U[:, 2] >= 0.0)                      # pair 3's negative side is thruster 9
     assert res.bound_excess <= 1e-12                       # in the solver's raw output (issue 11 item 7)
+
+
+def test_hold_mode_caps_its_sqp_iterations():
+    """The 6DOF tuned hold mode solves with at most HOLD_MAX_ITER SQP iterations (controller.py: a
+    nearly singular minimum near the goal converges linearly); outside the hold the cap is the
+    problem's own, and a hold solve from a state in the band stays under the cap."""
+    from types import SimpleNamespace
+
+    from groundstation.mpc.controller import HOLD_MAX_ITER, make_mpc
+    from sim_plant.maneuvers import maneuver
+    from sim_plant.vehicle import load_vehicle
+
+    v = load_vehicle("6dof")
+    _, x_ref = maneuver(6, "representative")
+    c = make_mpc(v, v.mask([9]), x_ref, SimpleNamespace(delay_periods=0))
+    x = x_ref.copy()
+    x[0:3] += 0.02                       # 35 mm off, at rest: inside the hold band
+    x[10] = np.radians(0.3)
+    rec = c.solve_at(0, x)
+    assert c.hold
+    assert c._near_problem().sqp.max_iter == HOLD_MAX_ITER < c.problem.sqp.max_iter
+    assert rec.result.iterations <= HOLD_MAX_ITER * (1 + c.problem.restarts)

@@ -156,3 +156,23 @@ def test_b_ii_guess_first_step_ratio_test_avoids_the_infeasible_basin():
     assert r.iterations <= 8
     off = pr.solve(inst.x0, inst.x_ref, warm_start=inst.U0, options=SQPOptions(lin_ratio=0.0))
     assert off.violation > 1e-3                 # the basin, without restarts
+
+
+def test_convexify_aug_reaches_a_weak_constraint_direction():
+    """H = diag(4, 4, -160) is indefinite, but positive definite on the null space of C = [[58, 0, 0],
+    [0, 0, 1]] (only x2 is free there: curvature 4). H + rho C^T C has the eigenvalue -160 + rho in x3,
+    so it is positive definite iff rho > 160; the sequence starts at rho_0 = max |diag H| / max diag C^T C
+    = 160 / 58^2 = 0.0476, so 160 is 3364 rho_0: beyond three factors of 10 (C's rows of very unequal
+    strength, as the hold mode's terminal rows with a failed thruster: singular values 58 ... 1.0, 0.19).
+    The result is H + rho C^T C with the first rho of the sequence above 160, 1e4 rho_0 = 476."""
+    from groundstation.mpc.sqp import _convexify_aug
+
+    H = np.diag([4.0, 4.0, -160.0])
+    C = np.array([[58.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    Ha, rho = _convexify_aug(H, C)
+    assert Ha is not None
+    assert rho == pytest.approx(160.0 / 58.0 ** 2 * 1e4)
+    np.testing.assert_allclose(Ha, H + rho * C.T @ C)
+    np.linalg.cholesky(Ha)
+    # with curvature -160 on the null space too, no rho suffices
+    assert _convexify_aug(np.diag([4.0, -160.0, -160.0]), C)[0] is None

@@ -41,7 +41,8 @@ class MPCControllerOptions:
     left again (hysteresis; None = the entry band). hold_Q : (ne,) state weights of the hold
     mode (None = the problem's Q). hold_deadband_m : half-width [m] of a box around the goal
     position inside which the hold does not pull the position (its reference is the predicted
-    position clipped to the box, per axis); 0 = none.
+    position clipped to the box, per axis); 0 = none. hold_max_iter : SQP iteration cap of the
+    hold mode's solves (None = the problem's).
     disturbance : offset-free MPC: the constant inertial disturbance acceleration
     given by ``set_disturbance`` [m/s^2] (the on-board filter's estimate, e.g. of the
     3DOF table slope) enters the delay predictor and the prediction model as the
@@ -57,6 +58,7 @@ class MPCControllerOptions:
     near_goal_exit: tuple[float, float, float, float] | None = None
     hold_Q: tuple[float, ...] | None = None
     hold_deadband_m: float = 0.0
+    hold_max_iter: int | None = None
 
 
 @dataclass
@@ -253,7 +255,13 @@ class MPCController:
         return self._near
 
     def _hold_kw(self) -> dict:
-        return {} if self.options.hold_Q is None else {"Q": np.asarray(self.options.hold_Q, float)}
+        import dataclasses
+
+        o = self.options
+        kw = {} if o.hold_Q is None else {"Q": np.asarray(o.hold_Q, float)}
+        if o.hold_max_iter is not None:
+            kw["sqp"] = dataclasses.replace(self.problem.sqp, max_iter=min(self.problem.sqp.max_iter, o.hold_max_iter))
+        return kw
 
     def _inside(self, x: np.ndarray, band) -> bool:
         return all(e <= b for e, b in zip(errors(self.problem.vehicle.dof, x, self.x_ref), band, strict=True))
@@ -397,11 +405,21 @@ TUNED_WEIGHTS_6DOF = {
 # Q_r x 10 (omega ~0.12 rad/s) and Q_w x 30 (planned rates stay well under the 0.5 deg/s
 # limit; x 100 on Q_w with x 3 on Q_v and Q_att was worse, 177 s median over seeds 0-5), and a
 # 10 mm position dead-band (fuel 1.87 -> 1.80 % at equal completion, seeds 0-5).
+# SQP iteration cap of the 6DOF hold mode's solves. With a failed thruster some hold solves end at a
+# nearly singular minimum (reduced Hessian eigenvalue -> 0: the one direction the five usable pairs
+# reach only by rotating) and converge linearly: 300-1500 iterations to the 1e-9 tolerance. Measured
+# on the 17 hold solves of thr 9, noise, truth errors, delay 4, seed 0 (t = 72..136 s) against each
+# solve run to convergence: after 30 iterations the first step's controls, the ones flown before
+# the next re-solve, differ by at most 0.9 mN (one solve; 0.22 mN the next largest), against the
+# valves' on-time quantum of 0.1 mN (1 ms of 0.1 N per 1 s period) and a 20 mN bound; J within 1 %.
+HOLD_MAX_ITER = 30
+
 HOLD_6DOF = {
     "near_goal_band": tuple(np.array(COMPLETION_TOL) * (1.0, 2.0, 1.0, 2.0)),
     "near_goal_exit": tuple(np.array(COMPLETION_TOL) * 2.0),
     "hold_Q": tuple(TUNED_WEIGHTS_6DOF["Q"] * np.array([10.0] * 3 + [1.0] * 6 + [30.0] * 3)),
     "hold_deadband_m": 0.01,
+    "hold_max_iter": HOLD_MAX_ITER,
 }
 
 
