@@ -156,11 +156,12 @@ def test_tuned_keeps_near_feasible_best_guess_over_restart():
 
 def test_hold_mode_caps_its_sqp_iterations():
     """The 6DOF tuned hold mode solves with at most HOLD_MAX_ITER SQP iterations (controller.py: a
-    nearly singular minimum near the goal converges linearly); outside the hold the cap is the
-    problem's own, and a hold solve from a state in the band stays under the cap."""
+    nearly singular minimum near the goal converges linearly) and the longer convexification
+    sequence HOLD_AUG_TRIES; outside the hold both are the problem's own, and a hold solve from a
+    state in the band stays under the cap."""
     from types import SimpleNamespace
 
-    from groundstation.mpc.controller import HOLD_MAX_ITER, make_mpc
+    from groundstation.mpc.controller import HOLD_AUG_TRIES, HOLD_MAX_ITER, make_mpc
     from sim_plant.maneuvers import maneuver
     from sim_plant.vehicle import load_vehicle
 
@@ -173,4 +174,5 @@ def test_hold_mode_caps_its_sqp_iterations():
     rec = c.solve_at(0, x)
     assert c.hold
     assert c._near_problem().sqp.max_iter == HOLD_MAX_ITER < c.problem.sqp.max_iter
+    assert c._near_problem().sqp.aug_tries == HOLD_AUG_TRIES > c.problem.sqp.aug_tries
     assert rec.result.iterations <= HOLD_MAX_ITER * (1 + c.problem.restarts)

@@ -164,15 +164,17 @@ def test_convexify_aug_reaches_a_weak_constraint_direction():
     so it is positive definite iff rho > 160; the sequence starts at rho_0 = max |diag H| / max diag C^T C
     = 160 / 58^2 = 0.0476, so 160 is 3364 rho_0: beyond three factors of 10 (C's rows of very unequal
     strength, as the hold mode's terminal rows with a failed thruster: singular values 58 ... 1.0, 0.19).
-    The result is H + rho C^T C with the first rho of the sequence above 160, 1e4 rho_0 = 476."""
+    With 5 tries (the hold mode's) the result is H + rho C^T C with the first rho of the sequence above
+    160, 1e4 rho_0 = 476; the default 3 tries end at 100 rho_0 = 4.76 and return None."""
     from groundstation.mpc.sqp import _convexify_aug
 
     H = np.diag([4.0, 4.0, -160.0])
     C = np.array([[58.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
-    Ha, rho = _convexify_aug(H, C)
+    assert _convexify_aug(H, C)[0] is None
+    Ha, rho = _convexify_aug(H, C, tries=5)
     assert Ha is not None
     assert rho == pytest.approx(160.0 / 58.0 ** 2 * 1e4)
     np.testing.assert_allclose(Ha, H + rho * C.T @ C)
     np.linalg.cholesky(Ha)
     # with curvature -160 on the null space too, no rho suffices
-    assert _convexify_aug(np.diag([4.0, -160.0, -160.0]), C)[0] is None
+    assert _convexify_aug(np.diag([4.0, -160.0, -160.0]), C, tries=5)[0] is None

@@ -260,7 +260,8 @@ class MPCController:
         o = self.options
         kw = {} if o.hold_Q is None else {"Q": np.asarray(o.hold_Q, float)}
         if o.hold_max_iter is not None:
-            kw["sqp"] = dataclasses.replace(self.problem.sqp, max_iter=min(self.problem.sqp.max_iter, o.hold_max_iter))
+            kw["sqp"] = dataclasses.replace(self.problem.sqp, max_iter=min(self.problem.sqp.max_iter, o.hold_max_iter),
+                                            aug_tries=max(self.problem.sqp.aug_tries, HOLD_AUG_TRIES))
         return kw
 
     def _inside(self, x: np.ndarray, band) -> bool:
@@ -413,6 +414,18 @@ TUNED_WEIGHTS_6DOF = {
 # the next re-solve, differ by at most 0.9 mN (one solve; 0.22 mN the next largest), against the
 # valves' on-time quantum of 0.1 mN (1 ms of 0.1 N per 1 s period) and a 20 mN bound; J within 1 %.
 HOLD_MAX_ITER = 30
+
+# The hold's exact-Hessian convexification: rho C^T C with rho up to 1e4 rho_0 (SQPOptions.aug_tries 5;
+# the default 3 reaches 100 rho_0). Near the goal with a failed thruster the six terminal velocity rows
+# are of very unequal strength (singular values 58, 56, 45, 1.0, 1.0, 0.19: one direction is reached
+# only by rotating, then thrusting), and an exact Lagrangian Hessian with eigenvalue -160 needed rho ~
+# 4e3 rho_0 while the reduced Hessian was positive definite (2.96). With 3 every such iteration fell
+# back to Gauss-Newton, without the constraint curvature (multipliers ~270), and converged linearly:
+# thr 9, noise, truth errors, delay 4, seed 0: 30 of 71 solves at the 100-iteration cap, 7.3 s CPU.
+# With 5 most of them converge in 9-11 iterations. Only the hold's solves: outside it the arithmetic
+# stays that of every recorded run (a 3e-6 change of one approach solve's cost flips the marginal
+# on-board piecewise completion of scenarios/mpc_to_piecewise.toml, 232 s of its 300 s).
+HOLD_AUG_TRIES = 5
 
 HOLD_6DOF = {
     "near_goal_band": tuple(np.array(COMPLETION_TOL) * (1.0, 2.0, 1.0, 2.0)),

@@ -96,6 +96,11 @@ class SQPOptions:
     arbitrary start and nu is still its initial value, not yet grown towards the
     multipliers; applied on every elastic iteration it was measured to bring no bench
     gain and to change the 3DOF closed loop (thr 5, delay 2: fuel 2.2539 -> 2.2218 %).
+    aug_tries : length of the rho sequence rho_0 10^i, i < aug_tries, that makes the exact Hessian
+    positive definite by + rho C^T C (``_convexify_aug``); where none does, the iteration is
+    Gauss-Newton. rho must exceed |negative curvature| / sigma_min(C)^2, and rho_0 = max diag H /
+    max diag C^T C assumes C's rows about equally strong: 3 covers rho up to 100 rho_0. The 6DOF
+    MPC's hold mode sets 5 (groundstation.mpc.controller.HOLD_AUG_TRIES).
     """
 
     hessian: HessianKind = HessianKind.EXACT
@@ -112,6 +117,7 @@ class SQPOptions:
     eig_floor: float = 1e-6
     nu_stall: int = 0
     lin_ratio: float = 0.25
+    aug_tries: int = 3
 
 
 @dataclass
@@ -148,17 +154,6 @@ def _violation(ev: Evaluation) -> tuple[float, float]:
     return v1, vm
 
 
-# Length of _convexify_aug's rho sequence: rho_0 * 10^i, i < 5, rho_0 = max diag(Hs) / max diag(C^T C).
-# rho must exceed |negative curvature| / sigma_min(C)^2 on the null-space complement; rho_0 assumes C's
-# rows about equally strong. Near the goal with a failed thruster they are not: the 6 terminal velocity
-# rows (hold mode, 5 usable pairs) have singular values 58, 56, 45, 1.0, 1.0, 0.19 (one direction is
-# reachable only by rotating and then thrusting) and an exact Lagrangian Hessian with eigenvalue -160
-# needs rho ~ 4e3 rho_0, while the reduced Hessian is positive definite (2.96). Three factors (rho up
-# to 100 rho_0) left those iterations Gauss-Newton, without the constraints' curvature (multipliers
-# ~270): linear convergence, 100 iterations at a merit step of 1e-4 (thr 9, noise, truth errors, delay
-# 4, seed 0: 30 of 71 solves at the iteration cap, 7.3 s CPU). Five: 9-11 iterations for most of them;
-# the bench instances' iterations are unchanged.
-_AUG_TRIES = 5
 
 _EPS_SLACK = 1e-12        # Hessian diagonal of the elastic slacks (strictly convex QP)
 
@@ -192,9 +187,9 @@ def _least_norm(A: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _convexify_aug(Hs: np.ndarray, C: np.ndarray | None,
-                   fixed: np.ndarray | None = None) -> tuple[np.ndarray | None, float]:
+                   fixed: np.ndarray | None = None, tries: int = 3) -> tuple[np.ndarray | None, float]:
     """(H, rho): Hs if positive definite; else Hs + rho C^T C for the smallest rho of a
-    short geometric sequence (_AUG_TRIES factors of 10 from dmax / max diag C^T C) that
+    short geometric sequence (``tries`` factors of 10 from dmax / max diag C^T C) that
     makes it so, or (None, 0) if none does. Adding rho C^T C
     (with the gradient shift rho C^T c, see qp_step) leaves the equality-constrained QP
     unchanged: positive definiteness is needed on the null space of C only, which an
@@ -214,7 +209,7 @@ def _convexify_aug(Hs: np.ndarray, C: np.ndarray | None,
     if fixed is not None and fixed.any():
         Hs = Hs.copy()
         Hs[fixed, fixed] += 10.0 * dmax
-    for _ in range(_AUG_TRIES):
+    for _ in range(tries):
         Ha = Hs + rho * CtC
         try:
             np.linalg.cholesky(Ha)
@@ -385,7 +380,7 @@ class _Solver:
             # If no moderate rho C^T C makes it convex (_convexify_aug), this iteration
             # stays Gauss-Newton (eigenvalue clipping would cost Newton's convergence).
             Ha, rho_aug = _convexify_aug(H + ev.hess2(self.lam_eq, self.lam_in), ev.J_eq if self.ne else None,
-                                         (self.x <= self.lo) | (self.x >= self.hi))
+                                         (self.x <= self.lo) | (self.x >= self.hi), o.aug_tries)
             if Ha is not None:
                 H = Ha
             else:
