@@ -50,5 +50,11 @@ def test_onboard_run_flies_the_offline_truth_to_the_bit(tmp_path, controller, se
     off = run_sim(opts)
     assert np.array_equal(X, off.X)
     assert s["fdi"]["events"] == off.summary["fdi"]["events"]
+    iso = s["fdi"]["events"][0]["isolated_s"]
+    if controller == "piecewise" and iso is not None:
+        # once the FDI's mask is known the failed thruster is never asked for: the allocator's raw
+        # output (counted on board before any masking) and the on-times on the CAN wire
+        assert s["failed_thruster_commands"]["controller_raw_periods"] == 0
+        assert not np.any(np.load(tmp_path / "hil" / "truth.npz")["on_times"][int(round(iso)):, 8])
     plain = run_sim(replace(opts, engage_period=0, can_frames=False))
     assert not np.array_equal(X[:3], plain.X[:3])  # the offline default engages at 0 on exact samples
