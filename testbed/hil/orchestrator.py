@@ -495,7 +495,7 @@ def summarize(sc: Scenario, out: Path, rec: Recorder, wall: float) -> dict:
         "out": str(out),
     })
     s["fdi"] = _fdi_summary(out, tr, plant)
-    s["engage_period"] = _engage_period(out) if sc.controller.name != "mpc" else None
+    s["engage_period"] = _engage_period(out)  # None if no on-board controller flew (the MPC)
     s["announce_failures"] = sc.announce_failures
     s.update(wiring.hardware_summary(sc, out, relay, float(tr["t"][-1]), wall))
     c = v.update_factor
