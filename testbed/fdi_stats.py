@@ -15,6 +15,8 @@ JSON object. Definitions:
   over the observable runs (stuck-on: all; stuck-off: commanded after the injection);
   false alarm = testbed.sim.fdi_events_summary's count (alarms before the injection or in a nominal
   run, and isolations of a healthy thruster).
+  pulses = the FDI's test pulses in the run (satellite_fw.gnc.fdi FDI.excite; they command the
+  thruster, so a pulse is a commanded firing); fuel_pct = the run summary's.
 """
 
 from __future__ import annotations
@@ -36,7 +38,8 @@ def _one(kw: dict) -> dict:
     s = run_sim(SimOptions(noise=True, truth_errors=True, estimator="kf", **kw)).summary
     f = s["fdi"]
     return {**{k: (list(v) if isinstance(v, tuple) else v) for k, v in kw.items()},
-            "completed": s["completed"], "completion_time_s": s["completion_time_s"], "fdi": f,
+            "completed": s["completed"], "completion_time_s": s["completion_time_s"], "fuel_pct": s["fuel_pct"],
+            "fdi": f,
             "cpu_s": round(time.process_time() - t0, 3)}
 
 
@@ -90,6 +93,7 @@ def nominal(a) -> dict:
     return {"runs": len(recs), "flight_h": round(sum(r["duration_s"] for r in recs) / 3600.0, 2),
             "false_alarms": sum(r["fdi"]["false_alarms"] for r in recs),
             "isolations": sum(len(r["fdi"]["isolations"]) for r in recs),
+            "pulses": sum(r["fdi"].get("pulses", 0) for r in recs),
             "cpu_s": round(sum(r["cpu_s"] for r in recs), 1)}
 
 
@@ -97,20 +101,32 @@ DOUBLES = [(1, 7), (3, 9), (5, 11), (2, 9), (4, 10), (6, 12), (1, 9), (3, 11), (
 """Double failures of the recovery comparison (a fixed, stated set; not tuned)."""
 
 
+ARMS = ("fdi", "oracle", "fdi-nopulse")
+"""Recovery arms: on-board FDI with its test pulses, the oracle (--announce-failures), the FDI without
+pulses (it only listens: what the pulses change)."""
+
+
 def recovery(a) -> dict:
-    sets = [(t,) for t in range(1, 13)] + DOUBLES
+    arms = a.arms.split(",")
+    doubles = DOUBLES if a.doubles is None else [tuple(int(x) for x in p.split("+")) for p in a.doubles.split(",")]
+    sets = [(t,) for t in range(1, 13)] + doubles
     runs = [dict(controller=a.controller, failed=fs, failure_time_s=a.failure_time, seed=s, duration_s=a.duration,
-                 announce=arm == "oracle")
-            for fs, s, arm in itertools.product(sets, range(a.seeds), ("fdi", "oracle"))]
+                 announce=arm == "oracle", fdi_pulses=arm != "fdi-nopulse")
+            for fs, s, arm in itertools.product(sets, range(a.seeds), arms)]
     recs = _fly(runs, a.jobs, a.out)
     out = {}
     for kind, n in (("single", 1), ("double", 2)):
-        for arm in ("fdi", "oracle"):
-            rs = [r for r in recs if len(r["failed"]) == n and r["announce"] == (arm == "oracle")]
+        for arm in arms:
+            rs = [r for r in recs if len(r["failed"]) == n and r["announce"] == (arm == "oracle")
+                  and r.get("fdi_pulses", True) == (arm != "fdi-nopulse")]
             done = [r["completion_time_s"] for r in rs if r["completed"]]
             out[f"{kind}_{arm}"] = {"runs": len(rs), "completed": len(done),
                                     "completion_pct": round(100.0 * len(done) / max(len(rs), 1), 1),
-                                    "median_time_s": statistics.median(done) if done else None}
+                                    "median_time_s": statistics.median(done) if done else None,
+                                    "median_fuel_pct": round(statistics.median(r["fuel_pct"] for r in rs), 3)
+                                    if rs else None,
+                                    "pulses_mean": round(statistics.fmean(r["fdi"].get("pulses", 0) for r in rs), 1)
+                                    if rs else None}
     out["cpu_s"] = round(sum(r["cpu_s"] for r in recs), 1)
     return out
 
@@ -131,12 +147,25 @@ def main(argv: list[str] | None = None) -> int:
     sub.choices["nominal"].add_argument("--controllers", default="mpc,pd-mix")
     sub.choices["recovery"].add_argument("--seeds", type=int, default=3)
     sub.choices["recovery"].add_argument("--failure-time", type=float, default=10.0)
+    sub.choices["recovery"].add_argument("--arms", default="fdi,oracle", help=f"comma list of {', '.join(ARMS)}")
+    sub.choices["recovery"].add_argument("--doubles", default=None,
+                                         help="doubles as A+B,C+D (default: fdi_stats.DOUBLES)")
     for name in ("nominal", "recovery"):
         sub.choices[name].add_argument("--duration", type=float, default=300.0, help="run length [s sim]")
     a = ap.parse_args(argv)
     if a.jobs < 1 or getattr(a, "seeds", 1) < 1:
         print("fdi_stats: --jobs and --seeds must be >= 1", file=sys.stderr)
         return 2
+    if a.what == "recovery":
+        bad = [x for x in a.arms.split(",") if x not in ARMS]
+        try:
+            pairs = [] if a.doubles is None else [[int(x) for x in p.split("+")] for p in a.doubles.split(",")]
+        except ValueError:
+            pairs = None
+        if bad or pairs is None or any(len(p) != 2 or not all(1 <= x <= 12 for x in p) for p in pairs):
+            print(f"fdi_stats: --arms must be a comma list of {', '.join(ARMS)}; --doubles pairs A+B of "
+                  "thrusters 1-12", file=sys.stderr)
+            return 2
     print(json.dumps({"detection": detection, "nominal": nominal, "recovery": recovery}[a.what](a)))
     return 0
 

@@ -79,6 +79,7 @@ class SimOptions:
     announce: bool = True
     engage_period: int = 0
     can_frames: bool = False
+    fdi_pulses: bool = True  # the FDI's test pulses go out (False: the FDI only listens; fdi_stats A/B)
 
     def __post_init__(self):
         if self.failure_mode not in FAILURE_MODES:
@@ -188,7 +189,7 @@ def run_sim(opts: SimOptions, progress: Callable[[int, int], None] | None = None
         forces = np.where(mask, 0.0, raw)
         masked += bool(np.any(raw[mask] != 0.0))
         on_sat = v.on_times(forces)
-        if not opts.announce:
+        if not opts.announce and opts.fdi_pulses:
             on_sat = fdi.excite(t_k, on_sat, mask)  # the FDI test pulse when one is pending (satellite_fw.gnc.fdi)
         res = plant.step(on_sat if wire is None else wire.on_times(k, t_k, on_sat))
         # the on-times the satellite's estimator and FDI use: its own with can_frames (as on board),

@@ -26,3 +26,10 @@ def test_bad_counts_exit_2_one_line(capsys):
     assert fdi_stats.main(["nominal", "--seeds", "0"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--seeds" in err
+
+
+def test_bad_recovery_arms_or_doubles_exit_2_one_line(capsys):
+    for argv in (["--arms", "fdi,psychic"], ["--doubles", "7+8,13+1"], ["--doubles", "7-8"]):
+        assert fdi_stats.main(["recovery", *argv]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "--arms" in err and "--doubles" in err and "Traceback" not in err

@@ -26,7 +26,7 @@
  *                   its balanced partner (opposite force and torque) in the next period
  *                   (fdi_excite; bounds in satellite_fw/gnc/fdi.py's module doc).
  * Tuning (W, W_iso, thresholds, noise) is generated from satellite_fw.gnc.fdi.fdi_config (vehicle
- * TOML) into struct tfr_vehicle.fdi. Pure, fixed memory (no heap), O(W_iso n m^2) per period.
+ * TOML) into struct tfr_vehicle.fdi. Pure, fixed memory (no heap), O(W_iso^2 n n_axes) per period.
  */
 #ifndef TFR_FDI_H
 #define TFR_FDI_H
