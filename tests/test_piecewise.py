@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from satellite_fw.gnc.piecewise import LegKind, capability, plan_piecewise
-from sim_plant.dynamics import quat_from_axis_angle
+from sim_plant.dynamics import dcm, quat_from_axis_angle
 from sim_plant.maneuvers import maneuver
 from sim_plant.vehicle import load_vehicle
 from testbed.coverage import failure_classes, symmetry_permutations
@@ -117,3 +117,70 @@ def test_truth_errors_no_leg_left_unfinished(seed):
     r = run_sim(SimOptions(controller="piecewise", failed=(9,), truth_errors=True, seed=seed, duration_s=150.0))
     assert r.summary["plan"]["legs_completed"] == len(r.summary["plan"]["legs"]) - 1
     assert np.all(r.U[:, 8] == 0.0)
+
+
+def _at_leg(pc, kind_after_translation: bool):
+    """Advance the controller's leg index to the first return rotation (or keep the first leg)."""
+    if kind_after_translation:
+        pc.i = [j for j, leg in enumerate(pc.plan.legs) if leg.kind is LegKind.TRANSLATE][0] + 1
+        pc.ref = pc.plan.legs[pc.i].x_ref
+    return pc
+
+
+def test_return_rotation_keeps_one_way_velocity_on_the_braked_side():
+    """Thruster 9 failed: at the goal attitude only +y has a pure force, so a velocity along +y can never be
+    stopped. In a return rotation the brake's aim along the goal's y is min(v_y, -v_margin): a +y drift is
+    aimed at -v_margin, a drift already beyond -v_margin on the braked side is left alone; x and z (both ways)
+    are aimed at the reference's 0. The margin applies while the body is on the +y side of the hold point;
+    beyond it (-y side) the aim is min(v_y, 0). Before the translation the aim is the reference's velocity."""
+    from satellite_fw.gnc.piecewise import PiecewiseController
+
+    x0, goal = maneuver(6)
+    pc = _at_leg(PiecewiseController(V6, V6.mask([9]), x0, goal), True)
+    assert pc.plan.legs[pc.i].kind is LegKind.ROTATE and list(pc._s_one) == [0.0, 1.0, 0.0]
+    x = pc.ref.copy()
+    x[1] = pc._goal[1] + 0.01  # on the unbraked (+y) side of the hold point
+    x[3:6] = [0.001, 0.0004, -0.002]
+    np.testing.assert_allclose(pc._v_ref(x), [0.0, -pc.v_margin, 0.0], atol=1e-15)
+    x[3:6] = [0.001, -0.005, -0.002]
+    np.testing.assert_allclose(pc._v_ref(x), [0.0, -0.005, 0.0], atol=1e-15)
+    x[1] = pc._goal[1] - 0.01  # beyond the hold point on the braked side: no push
+    x[3:6] = [0.001, 0.0004, -0.002]
+    np.testing.assert_allclose(pc._v_ref(x), [0.0, 0.0, 0.0], atol=1e-15)
+    first = PiecewiseController(V6, V6.mask([9]), x0, goal)
+    np.testing.assert_array_equal(first._v_ref(x), first.ref[3:6])
+
+
+def test_return_rotation_reference_is_a_carrot():
+    """The return rotation's PD reference is at most return_carrot_deg from the current attitude, along the
+    rotation to the leg's reference (geometry: the carrot, then the rest of the way, compose to the reference)."""
+    from satellite_fw.gnc.piecewise import PiecewiseController, _qconj
+    from sim_plant.dynamics import attitude_error_deg, qmul
+
+    x0, goal = maneuver(6)
+    pc = _at_leg(PiecewiseController(V6, V6.mask([9]), x0, goal), True)
+    x = pc.plan.legs[pc.i - 1].x_ref.copy()  # the attitude the leg starts from
+    assert attitude_error_deg(x[6:10], pc.ref[6:10]) > pc.return_carrot_deg
+    c = pc._att_carrot(x)
+    assert attitude_error_deg(x[6:10], c[6:10]) == pytest.approx(pc.return_carrot_deg, abs=1e-9)
+    rest = attitude_error_deg(c[6:10], pc.ref[6:10])
+    assert rest + pc.return_carrot_deg == pytest.approx(attitude_error_deg(x[6:10], pc.ref[6:10]), abs=1e-9)
+    assert attitude_error_deg(qmul(pc.ref[6:10], _qconj(c[6:10])), [0, 0, 0, 1]) == pytest.approx(rest, abs=1e-9)
+
+
+def test_translation_leg_ends_despite_a_drift_it_cannot_stop():
+    """The translation leg's speed test counts the axes the tracker can act on: thruster 9 failed, a drift
+    along +y of the translation attitude (no stopping force) does not hold the leg; the same drift toward -y
+    (its pure force brakes it) does."""
+    from satellite_fw.gnc.piecewise import PiecewiseController
+
+    x0, goal = maneuver(6)
+    pc = PiecewiseController(V6, V6.mask([9]), x0, goal)
+    pc.i = [j for j, leg in enumerate(pc.plan.legs) if leg.kind is LegKind.TRANSLATE][0]
+    pc.ref = pc.plan.legs[pc.i].x_ref
+    x = pc.ref.copy()
+    y_in = dcm(pc.ref[6:10]).T @ np.array([0.0, 1.0, 0.0])  # the translation attitude's body y, inertial
+    x[3:6] = 0.005 * y_in
+    assert pc._leg_done(x)
+    x[3:6] = -0.005 * y_in
+    assert not pc._leg_done(x)

@@ -358,7 +358,7 @@ class PiecewiseController:
                  tol: LegTolerances | None = None, force_fraction: float = 0.8, tilt_max_deg: float = 10.0,
                  gate_deg: float = 1.0, v_bias_m_s: float = 0.0005,
                  hold_offset_m: float = 0.02, hold_deadband_deg: float = 1.0,
-                 v_cruise_m_s: float = 0.04):
+                 v_cruise_m_s: float = 0.04, return_carrot_deg: float = 20.0, v_margin_m_s: float = 0.003):
         if not 0.0 < force_fraction <= 1.0:
             raise ValueError(f"force_fraction must be in (0, 1], got {force_fraction}")
         self.v = vehicle
@@ -381,7 +381,10 @@ class PiecewiseController:
         tcaps = np.array([pure_force_capacities(vehicle, mask, nf + i) for i in range(B.shape[0])])
         self._t_hi, self._t_lo = tcaps[:, 0], tcaps[:, 1]  # pure torque capacity per sign [N m]
         self.gate_deg, self.v_bias, self.hold_deadband_deg = gate_deg, v_bias_m_s, hold_deadband_deg
-        self.v_cruise = v_cruise_m_s
+        self.v_cruise, self.return_carrot_deg, self.v_margin = v_cruise_m_s, return_carrot_deg, v_margin_m_s
+        # one-way force axes (a pure force one way only): s_one = the sign it pushes, 0 elsewhere
+        self._s_one = np.where((self._f_hi > 0.0) & (self._f_lo > 0.0), 0.0,
+                               np.where(self._f_hi > 0.0, 1.0, np.where(self._f_lo > 0.0, -1.0, 0.0)))
         self.pd = PDController(vehicle, ActiveSetAllocator(vehicle, mask, weights=tuned_weights(vehicle)),
                                self.plan.legs[0].x_ref, gains, name="piecewise")
         self.i = 0
@@ -400,6 +403,50 @@ class PiecewiseController:
         x[0:nf] = x[0:nf] + R @ d_body
         return x
 
+    def _after_translation(self) -> bool:
+        """The current leg comes after the plan's translation (a return rotation or the hold)."""
+        return any(leg.kind is LegKind.TRANSLATE for leg in self.plan.legs[:self.i])
+
+    def _att_carrot(self, x: np.ndarray) -> np.ndarray:
+        """The rotation leg's reference with its attitude at most return_carrot_deg from the current one
+        (along the shortest rotation): the PD then turns at about (wn / 2 zeta) of that per second, and the
+        couples' stray force (thrust magnitude and direction errors, a share of each firing) stays small."""
+        ref = self.ref.copy()
+        lim = np.radians(self.return_carrot_deg)
+        if self._nf == 3:
+            qn = x[6:10] / np.linalg.norm(x[6:10])
+            qe = qmul(ref[6:10], _qconj(qn))  # ref = qe (x) q
+            if qe[3] < 0.0:
+                qe = -qe
+            vn = float(np.linalg.norm(qe[0:3]))
+            if 2.0 * np.arctan2(vn, qe[3]) > lim:
+                ref[6:10] = qmul(quat_from_axis_angle(qe[0:3] / vn, lim), qn)
+        else:
+            d = (ref[4] - x[4] + np.pi) % (2 * np.pi) - np.pi
+            if abs(d) > lim:
+                ref[4] = x[4] + np.sign(d) * lim
+        return ref
+
+    def _v_ref(self, x: np.ndarray) -> np.ndarray:
+        """The velocity the brake aims at [m/s, inertial]: the reference's, except in a return rotation
+        (after the translation, before the hold): along each one-way axis e_u of the goal attitude
+        (s_u: the sign its pure force pushes) the velocity is kept on the side that force brakes, at least
+        v_margin there, s_u (e_u . v_ref) = min(s_u (e_u . v), -v_margin), while the position is on the
+        unbraked side of the hold point (s_u e_u . (r - r_hold) > 0; beyond it the margin is 0: the motion
+        toward the braked side is left alone but not pushed, so the body does not run off the band). At the
+        goal attitude a velocity along +s_u e_u has no stopping force, and the rotations still to fly add a
+        stray velocity of either sign; a margin on the braked side absorbs it, the hold then brakes it."""
+        nf = self._nf
+        v_ref = self.ref[nf:2 * nf].copy()
+        if self.v_margin <= 0.0 or self.i == len(self.plan.legs) - 1 or not self._after_translation():
+            return v_ref
+        R = dcm(self._goal[6:10]).T if nf == 3 else rot2(self._goal[4])  # goal body -> inertial
+        for u in np.flatnonzero(self._s_one):
+            e, s = R[:, u], self._s_one[u]
+            margin = self.v_margin if s * float(e @ (x[0:nf] - self._goal[0:nf])) > 0.0 else 0.0
+            v_ref = v_ref + e * (s * min(s * float(e @ x[nf:2 * nf]), -margin))
+        return v_ref
+
     def _leg_done(self, x: np.ndarray) -> bool:
         leg, tol = self.plan.legs[self.i], self.tol
         pe, ae, sp, rt = errors(self.v.dof, x, self.ref)
@@ -411,6 +458,11 @@ class PiecewiseController:
         nf = self._nf
         C = dcm(self.ref[6:10]) if nf == 3 else rot2(self.ref[4]).T
         pe = float(np.linalg.norm(np.where(self.plan.wrench_rows[:nf], C @ (x[0:nf] - self.ref[0:nf]), 0.0)))
+        # speed likewise, plus a one-way axis's component on the side its force brakes: a drift the other
+        # way has no stopping force in this attitude, and waiting for it to fade stalls the leg for ever
+        # (the re-plan rule below then takes the position error it leaves)
+        vb = C @ (x[nf:2 * nf] - self.ref[nf:2 * nf])
+        sp = float(np.linalg.norm(np.where(self.plan.wrench_rows[:nf] | (self._s_one * vb < 0.0), vb, 0.0)))
         return (pe <= tol.position_m and sp <= tol.speed_m_s
                 and ae <= tol.attitude_deg and rt <= tol.rate_deg_s)
 
@@ -506,14 +558,20 @@ class PiecewiseController:
             self.pd.set_reference(self.ref)
             ae = errors(self.v.dof, x, self.ref)[1]
             gate = min(1.0, self.gate_deg / ae) if ae > 0.0 else 1.0
+        rot_carrot = (self.plan.legs[self.i].kind is LegKind.ROTATE and self.return_carrot_deg > 0.0
+                      and self._after_translation())
+        if rot_carrot:  # a return rotation turns slowly (_att_carrot)
+            self.pd.set_reference(self._att_carrot(x))
         w = self.pd.wrench(k, t, x)
+        if rot_carrot:
+            self.pd.set_reference(self.ref)
         nf = self._f_lim.size
         # forces: the pure-force directions only, clipped to keep attitude authority (class doc); an
         # axis with a pure force one way only only brakes (velocity term; it could push the body
         # toward the goal but never stop it there)
         g, v = self.pd.g, self.v
         R = dcm(x[6:10]) if nf == 3 else rot2(x[4]).T
-        brake = -(2 * g.zeta_pos * g.wn_pos * v.mass) * (R @ (x[nf:2 * nf] - self.ref[nf:2 * nf]))
+        brake = -(2 * g.zeta_pos * g.wn_pos * v.mass) * (R @ (x[nf:2 * nf] - self._v_ref(x)))
         # while a rotation leg turns the body (attitude error above its tolerance) the position loop
         # only brakes too: a push along a turning body axis would leave a velocity along axes that
         # may have no pure force to stop it; the position is corrected once the attitude has settled

@@ -38,6 +38,8 @@ struct gnc_consts {
     double hold_offset_m;       /**< hold point offset against one-way force axes [m] */
     double hold_deadband_deg;   /**< hold dead-band for impure torque signs [deg] */
     double v_cruise_m_s;        /**< translation carrot speed [m/s] */
+    double return_carrot_deg;   /**< return-rotation attitude carrot [deg] */
+    double v_margin_m_s;        /**< return rotations: one-way velocity kept on the braked side [m/s] */
     double band_position_m;     /**< sim_plant.goal.Tolerances (SPEC 5 band): the re-plan rule */
     double band_attitude_deg;
     double band_speed_m_s;

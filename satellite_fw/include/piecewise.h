@@ -52,6 +52,7 @@ struct piecewise {
     struct pw_plan plan;
     double f_lim[3];               /**< [N] per bidirectional body force axis (0 otherwise) */
     double f_hi[3], f_lo[3];       /**< [N] allowed +f / -f per body force axis (pure-force capacity) */
+    double s_one[3];               /**< one-way force axes: the sign their pure force pushes (0 elsewhere) */
     double ref[TFR_STATE_MAX];     /**< the current leg's reference (translation: tilted) */
     bool tq_pd[3];                 /**< torque rows driven by the full PD (else: rate brake only) */
     double t_hi[3], t_lo[3];       /**< [N m] pure torque capacity per sign */

@@ -368,6 +368,7 @@ int piecewise_init(struct piecewise *pw, const struct tfr_vehicle *v, uint16_t m
         pw_pure_force_capacities(v, mask, i, &pos, &neg);
         pw->f_hi[i] = tfr_gnc.force_fraction * pos;
         pw->f_lo[i] = tfr_gnc.force_fraction * neg;
+        pw->s_one[i] = pw->f_hi[i] > 0.0 && pw->f_lo[i] > 0.0 ? 0.0 : (pw->f_hi[i] > 0.0 ? 1.0 : (pw->f_lo[i] > 0.0 ? -1.0 : 0.0));
     }
     /* hold point: the goal moved by hold_offset_m against each one-way force axis of the goal attitude */
     double xh[TFR_STATE_MAX], d_body[3] = {0}, R[3][3];
@@ -444,6 +445,14 @@ static bool leg_done(const struct piecewise *pw, const double *x)
         if (pw->plan.rows[i]) p2 += e * e;
     }
     pe = sqrt(p2);
+    /* speed likewise, plus a one-way axis's component on the side its force brakes (piecewise.py) */
+    double s2 = 0.0;
+    for (int i = 0; i < nf; i++) {
+        double e = 0.0;
+        for (int j = 0; j < nf; j++) e += R[j][i] * (x[nf + j] - pw->ref[nf + j]);
+        if (pw->plan.rows[i] || pw->s_one[i] * e < 0.0) s2 += e * e;
+    }
+    sp = sqrt(s2);
     return pe <= tfr_gnc.leg_position_m && sp <= tfr_gnc.leg_speed_m_s && att_ok;
 }
 
@@ -537,6 +546,72 @@ static int null_step(struct piecewise *pw, double t, const double *x, double *f)
     return 0;
 }
 
+/* The current leg comes after the plan's translation (a return rotation or the hold). */
+static bool after_translation(const struct piecewise *pw)
+{
+    for (int i = 0; i < pw->leg; i++)
+        if (pw->plan.legs[i].kind == PW_TRANSLATE) return true;
+    return false;
+}
+
+/*
+ * The rotation leg's reference with its attitude at most return_carrot_deg from the current one (along the
+ * shortest rotation), so that a return rotation turns slowly (piecewise.py _att_carrot).
+ */
+static void att_carrot(const struct piecewise *pw, const double *x, double *ref)
+{
+    const struct tfr_vehicle *v = pw->v;
+    memcpy(ref, pw->ref, (size_t)v->state_len * sizeof(double));
+    double lim = tfr_gnc.return_carrot_deg * (TFR_PI / 180.0); /* numpy.radians */
+    if (v->dof == 6) {
+        double n = sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9]), qn[4], qc[4], qe[4];
+        for (int i = 0; i < 4; i++) qn[i] = x[6 + i] / n;
+        qc[0] = -qn[0];
+        qc[1] = -qn[1];
+        qc[2] = -qn[2];
+        qc[3] = qn[3];
+        qmul(&ref[6], qc, qe);
+        if (qe[3] < 0.0)
+            for (int i = 0; i < 4; i++) qe[i] = -qe[i];
+        double vn = norm3(qe);
+        if (2.0 * atan2(vn, qe[3]) > lim) {
+            double ax[3] = {qe[0] / vn, qe[1] / vn, qe[2] / vn}, an = norm3(ax), qa[4];
+            for (int i = 0; i < 3; i++) qa[i] = sin(lim / 2) * (ax[i] / an); /* quat_from_axis_angle */
+            qa[3] = cos(lim / 2);
+            qmul(qa, qn, &ref[6]);
+        }
+    } else {
+        double d = pd_pymod(ref[4] - x[4] + TFR_PI, 2 * TFR_PI) - TFR_PI;
+        if (fabs(d) > lim) ref[4] = x[4] + (d > 0.0 ? 1.0 : (d < 0.0 ? -1.0 : 0.0)) * lim;
+    }
+}
+
+/*
+ * The brake's velocity aim v_ref [m/s, inertial] (piecewise.py _v_ref): the reference's, except in a return
+ * rotation, where along each one-way axis e_u of the goal attitude s_u (e_u . v_ref) = min(s_u (e_u . v), -margin),
+ * margin = v_margin while s_u e_u . (r - r_hold) > 0, else 0.
+ */
+static void brake_v_ref(const struct piecewise *pw, const double *x, double *v_ref)
+{
+    const struct tfr_vehicle *v = pw->v;
+    int nf = v->n_axes;
+    for (int i = 0; i < nf; i++) v_ref[i] = pw->ref[nf + i];
+    if (tfr_gnc.v_margin_m_s <= 0.0 || pw->leg == pw->plan.n_legs - 1 || !after_translation(pw)) return;
+    double R[3][3];
+    vehicle_body_to_inertial(v, nf == 3 ? &pw->goal[6] : &pw->goal[4], R);
+    for (int u = 0; u < nf; u++) {
+        if (pw->s_one[u] == 0.0) continue;
+        double s = pw->s_one[u], ev = 0.0, ep = 0.0;
+        for (int j = 0; j < nf; j++) {
+            ev += R[j][u] * x[nf + j];
+            ep += R[j][u] * (x[j] - pw->goal[j]);
+        }
+        double margin = s * ep > 0.0 ? tfr_gnc.v_margin_m_s : 0.0; /* only on the unbraked side of the hold point */
+        double a = s * ev < -margin ? s * ev : -margin;
+        for (int j = 0; j < nf; j++) v_ref[j] = v_ref[j] + R[j][u] * (s * a);
+    }
+}
+
 int piecewise_step(struct piecewise *pw, int64_t k, double t, const double *x, double *f)
 {
     const struct tfr_vehicle *v = pw->v;
@@ -572,13 +647,22 @@ int piecewise_step(struct piecewise *pw, int64_t k, double t, const double *x, d
         if (ae > 0.0) gate = tfr_gnc.gate_deg / ae < 1.0 ? tfr_gnc.gate_deg / ae : 1.0;
     }
     double w[PD_MAX_WRENCH];
+    bool rot_carrot = pw->plan.legs[pw->leg].kind == PW_ROTATE && tfr_gnc.return_carrot_deg > 0.0 &&
+                      after_translation(pw);
+    if (rot_carrot) { /* a return rotation turns slowly (att_carrot) */
+        double carrot[TFR_STATE_MAX];
+        att_carrot(pw, x, carrot);
+        pd_set_reference(&pw->pd, carrot, false);
+    }
     pd_wrench(&pw->pd, k, x, w);
+    if (rot_carrot) pd_set_reference(&pw->pd, pw->ref, false);
     /* forces: pure-force directions only; a one-way axis only brakes (velocity term) */
     int nf = v->n_axes;
     const struct pd_gains *g = &pw->pd.g;
-    double kd = 2 * g->zeta_pos * g->wn_pos * v->mass_kg, R[3][3], dv[3] = {0};
+    double kd = 2 * g->zeta_pos * g->wn_pos * v->mass_kg, R[3][3], dv[3] = {0}, v_ref[3] = {0};
     vehicle_body_to_inertial(v, nf == 3 ? &x[6] : &x[4], R);
-    for (int i = 0; i < nf; i++) dv[i] = x[nf + i] - pw->ref[nf + i];
+    brake_v_ref(pw, x, v_ref);
+    for (int i = 0; i < nf; i++) dv[i] = x[nf + i] - v_ref[i];
     /* while a rotation leg turns the body (attitude error above tolerance) the position loop only brakes */
     bool turning = pw->plan.legs[pw->leg].kind == PW_ROTATE && attitude_error_deg(v, x, pw->ref) > tfr_gnc.leg_attitude_deg;
     for (int i = 0; i < nf; i++) {
