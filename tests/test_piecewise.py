@@ -184,3 +184,20 @@ def test_translation_leg_ends_despite_a_drift_it_cannot_stop():
     assert pc._leg_done(x)
     x[3:6] = -0.005 * y_in
     assert not pc._leg_done(x)
+
+
+def test_rate_nulling_does_not_wait_for_a_rate_it_can_only_brake_impurely():
+    """Thruster 9 failed: -z torque exists only with +y force (thruster 4 alone), +z purely (3 + 10). Flown
+    from outside the band with a +z rate of 0.16 deg/s, the nulling re-plans at once (the new plan's
+    attitude PD takes that rate); with a -z rate (braked purely) it first brakes."""
+    from satellite_fw.gnc.piecewise import PiecewiseController
+
+    x0, goal = maneuver(6)
+    for wz, replans in ((np.radians(0.16), True), (-np.radians(0.16), False)):
+        pc = PiecewiseController(V6, V6.mask([9]), x0, goal)
+        x = x0.copy()
+        x[0] += 0.2  # outside the SPEC 5 band around the plan's start: null, then re-plan
+        x[12] = wz
+        pc.step(0, 0.0, x)
+        assert any(label.startswith("re-plan") for _, _, label in pc.leg_log) is replans, pc.leg_log
+        assert pc.nulling is not replans

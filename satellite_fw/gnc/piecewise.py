@@ -506,7 +506,13 @@ class PiecewiseController:
         rate is inside the leg tolerance, re-plan from the state at rest (replan) and return None."""
         tol, nf, g, v = self.tol, self._nf, self.pd.g, self.v
         nx = x.size
-        if errors(v.dof, x, x)[3] <= tol.rate_deg_s:
+        # the rate test counts the axes whose braking torque has a pure sign: a rate whose brake needs an
+        # impure torque (thruster 9 failed: a +z rate, braked only by thruster 4 with +y force) gets an
+        # allocator answer below the on-time quantum and would hold the nulling for ever; the new plan's
+        # attitude PD takes it (its angle term asks for more)
+        w_b = x[nx - (3 if nf == 3 else 1):]
+        pure = np.where(w_b < 0.0, self._t_hi > 0.0, np.where(w_b > 0.0, self._t_lo > 0.0, True))
+        if float(np.degrees(np.linalg.norm(np.where(pure, w_b, 0.0)))) <= tol.rate_deg_s:
             xr = x.copy()
             xr[nf:2 * nf] = 0.0
             xr[nx - (3 if nf == 3 else 1):] = 0.0

@@ -518,7 +518,14 @@ static int null_step(struct piecewise *pw, double t, const double *x, double *f)
 {
     const struct tfr_vehicle *v = pw->v;
     int nf = v->n_axes, nt = v->dof == 6 ? 3 : 1, nx = v->state_len;
-    double rt = (v->dof == 6 ? norm3(&x[10]) : fabs(x[5])) * DEG;
+    /* the rate test counts the axes whose braking torque has a pure sign (piecewise.py _null_step) */
+    double r2 = 0.0;
+    for (int i = 0; i < nt; i++) {
+        double wb = x[nx - nt + i];
+        bool pure = wb < 0.0 ? pw->t_hi[i] > 0.0 : (wb > 0.0 ? pw->t_lo[i] > 0.0 : true);
+        if (pure) r2 += wb * wb;
+    }
+    double rt = sqrt(r2) * DEG;
     if (rt <= tfr_gnc.leg_rate_deg_s) {
         double xr[TFR_STATE_MAX];
         memcpy(xr, x, (size_t)nx * sizeof(double));
