@@ -2,7 +2,8 @@
 
     python -m testbed.fdi_stats detection [--seeds 5] [--times 0,10,30] [--jobs 2] [--out F.jsonl]
     python -m testbed.fdi_stats nominal   [--seeds 30] [--duration 300] [--controllers mpc,pd-mix]
-    python -m testbed.fdi_stats recovery  [--seeds 3] [--duration 300] (singles and doubles, FDI vs oracle)
+    python -m testbed.fdi_stats recovery  [--seeds 3] [--duration 300] [--arms fdi,oracle[,fdi-nopulse]]
+                                          [--doubles 7+8,9+10] (singles and doubles, FDI vs oracle)
 
 Every run is `tfr-hil sim` (testbed.sim.run_sim) with sensor noise and truth errors, the satellite's
 Kalman filter (``--estimator kf``) and the MPC unless named; failures not announced unless the
