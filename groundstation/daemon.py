@@ -76,6 +76,10 @@ from sim_plant.vehicle import Vehicle, load_vehicle
 GS_SYSID, GS_COMPID = 255, 190
 KEY_GS = "tfr/gs/{what}"
 KEY_CMD = "tfr/gs/cmd/{what}"
+COMMAND_STREAM = 1
+"""Commands (mask, target, controller selection) go up on their own signing stream (link id + 1):
+its timestamps are not pushed up by a schedule stamped ahead with the modelled solve time, so the
+relay puts an operator's command on the air before that schedule (testbed/hil/relay.py)."""
 
 
 def _finite(x, lo: float) -> bool:
@@ -393,8 +397,9 @@ class DaemonProcess:
             else:
                 raise ValueError(f"unknown command {what!r}")
             if self.want is not None and self.k_phase is not None and not self.silent:
-                # up now, stamped with the last phase, not at the next one: the relay forwards it at its
-                # next phase, so the satellite applies it one period sooner (console: effect within 1 s)
+                # up now, stamped with the last phase, not at the next one: in paced and real time the relay
+                # forwards it on arrival (lockstep: at its next phase), and the satellite applies it at its
+                # next period boundary (console: confirmed within one period of the click)
                 self._send_commands(self.k_phase, self.k_phase * self.T)
             self.put("event", {"type": "command", "what": what, "ok": True, "id": d.get("id")})
         except (ValueError, KeyError, TypeError) as e:
@@ -483,7 +488,7 @@ class DaemonProcess:
                     else [self.cmd.controller(name, k, t)])
             gs.paused = name != "mpc"
         for m in msgs + self.cmd.resend(k):
-            self.ep.send(m, t)
+            self.ep.send(m, t, stream=COMMAND_STREAM)
         self.link["commands"] = dict(self.cmd.verdicts)
 
     def _answer(self, req: ScheduleRequest, t_phase: float) -> None:

@@ -255,7 +255,11 @@ class LinkRelay:
     ``observer`` (a connection string) gets a copy of every delivered frame, both directions
     (a MAVProxy or QGroundControl watching the link); what it sends back is counted and dropped.
     Sim time comes from :meth:`advance`; with ``stamp_from_signature`` a signed
-    frame is submitted at the sim time of its own signing timestamp instead.
+    frame goes on the air at the sim time of its own signing timestamp instead: it is held until
+    the relay's sim time reaches that stamp, and the held frames are submitted in stamp order
+    (arrival order among equal stamps). So a frame stamped ahead (a schedule carrying a modelled
+    solve time) does not hold up one stamped earlier but sent after it (an operator's command);
+    a frame stamped before one already submitted goes out at that one's time (the radio is a FIFO).
     Call :meth:`pump` (or :meth:`advance`) to move frames.
     """
 
@@ -275,6 +279,9 @@ class LinkRelay:
         self.epoch_offset = epoch_offset
         self.t_sim = 0.0
         self.undeliverable = 0
+        self._held: dict[Direction, list] = {Direction.UP: [], Direction.DOWN: []}
+        """Per direction, a heap of (stamp [s], arrival no., frame) not yet on the air."""
+        self._n_rx = 0
         self.heartbeats = {Direction.UP: 0, Direction.DOWN: 0}
         """HEARTBEAT frames received from side A (UP) and side B (DOWN)."""
         # far_ends {direction of the frames written there: (tty path the reader opened, wait [s])}:
@@ -310,14 +317,22 @@ class LinkRelay:
             if len(data) >= 10 and data[0] == 0xFD and data[7:10] == b"\0\0\0":
                 self.heartbeats[direction] += 1
             t = signature_time(data, self.epoch_offset) if self.stamp_from_signature else None
+            heapq.heappush(self._held[direction], (self.t_sim if t is None else t, self._n_rx, data))
+            self._n_rx += 1
+
+    def _submit_due(self) -> None:
+        """Hand the emulator every held frame stamped at or before the current sim time, in stamp order."""
+        for direction, held in self._held.items():
             ch = self.emu.channels[direction]
-            t = self.t_sim if t is None else max(t, ch.last_t)
-            self.emu.submit(direction, data, t)
+            while held and held[0][0] <= self.t_sim:
+                t, _, data = heapq.heappop(held)
+                self.emu.submit(direction, data, max(t, ch.last_t))
 
     def pump(self) -> int:
         """Read pending frames, forward frames due at the current sim time; return frames forwarded."""
         self._drain(self.side_a, Direction.UP)
         self._drain(self.side_b, Direction.DOWN)
+        self._submit_due()
         if self.observer is not None:
             self.observer_rx += len(self.observer.recv())
         n = 0
@@ -379,7 +394,8 @@ class LinkRelay:
 
     def transport_stats(self) -> dict:
         """Bytes and frames through each side (and the observer) of the relay."""
-        out = {"a": self.side_a.stats(), "b": self.side_b.stats(), "far_waits_timed_out": self.far_waits_timed_out}
+        out = {"a": self.side_a.stats(), "b": self.side_b.stats(), "far_waits_timed_out": self.far_waits_timed_out,
+               "held": {str(d): len(h) for d, h in self._held.items()}}  # stamped past the last sim time
         if self.observer is not None:
             out["observer"] = {**self.observer.stats(), "frames_from_observer": self.observer_rx}
         return out

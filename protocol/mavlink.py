@@ -18,6 +18,7 @@ each rejection by :class:`Reject`. Payload decoding is pymavlink's generated cod
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import hashlib
 import hmac
@@ -397,6 +398,8 @@ class MavlinkEndpoint:
         self.mod = dialect()
         self.parser = FrameParser(signing)
         self.encoder = FrameEncoder(sysid, compid, signing, self.parser)
+        self._ids, self._signing = (sysid, compid), signing
+        self._streams: dict[int, FrameEncoder] = {}
         if conn is not None:
             self.transport = open_transport(conn)
         else:
@@ -435,16 +438,33 @@ class MavlinkEndpoint:
     def counters(self) -> ParserCounters:
         return self.parser.counters
 
-    def send(self, msg: Any, t_sim: float) -> bytes:
-        """Encode, sign and send ``msg`` at sim time ``t_sim`` [s] to the peer; return the frame."""
+    def send(self, msg: Any, t_sim: float, stream: int = 0) -> bytes:
+        """Encode, sign and send ``msg`` at sim time ``t_sim`` [s] to the peer; return the frame.
+
+        ``stream`` n > 0 signs on a second signing stream, link id = ours + n, with its own
+        timestamps (MAVLink 2 checks replay per (link id, system, component)). Its timestamp is
+        max(sim time, its last + 1), not pushed up by the main stream: a frame stamped ahead on
+        the main stream (a schedule carrying a modelled solve time) does not delay it.
+        """
         if not self.transport.stream and self.peer is None and not getattr(self.transport, "learn_peer", False):
             raise RuntimeError("no peer address yet: pass peer= or receive a frame first")
         self.t_sim = t_sim
-        frame = self.encoder.encode(msg, t_sim)
+        frame = self._encoder(stream).encode(msg, t_sim)
         self.transport.send(frame)  # dropped and counted if it cannot go now, like a radio; never blocks
         if self.tlog is not None:
             self.tlog.write(frame, t_sim)
         return frame
+
+    def _encoder(self, stream: int) -> FrameEncoder:
+        if stream == 0:
+            return self.encoder
+        if stream not in self._streams:
+            if self._signing is None:
+                self._streams[stream] = FrameEncoder(*self._ids, None)
+            else:
+                link_id = (self._signing.link_id + stream) % 256
+                self._streams[stream] = FrameEncoder(*self._ids, dataclasses.replace(self._signing, link_id=link_id))
+        return self._streams[stream]
 
     def poll(self, t_sim: float | None = None, max_datagrams: int = 1000) -> list[Received]:
         """Read every pending datagram without blocking; return the accepted frames.

@@ -21,6 +21,7 @@ import json
 import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -432,6 +433,50 @@ def add_parser(sub) -> None:
     m.add_argument("--ipopt-repeats", type=int, default=10,
                    help="solves per instance for each CasADi solver (at most; fewer when slow)")
     m.set_defaults(func=cmd_bench)
+    c = bs.add_parser("console", help="operator-action latency of the live console on a paced run (click to ack)")
+    c.add_argument("--cycles", type=_positive, default=5,
+                   help="action cycles (safe, mpc, controller piecewise, mpc, pause, resume)")
+    c.add_argument("--factor", type=float, default=2.0, help="paced clock factor (sim s per wall s)")
+    c.add_argument("--satellite", choices=("emulated", "firmware"), default="emulated")
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--out", type=Path, help="the run's out directory (default: a temporary one)")
+    c.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    c.set_defaults(func=cmd_bench_console)
+
+
+def _positive(s: str) -> int:
+    import argparse
+
+    n = int(s)
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {n}")
+    return n
+
+
+def cmd_bench_console(a) -> int:
+    from rich.console import Console
+    from rich.table import Table
+
+    from testbed.console.latency import measure
+
+    if not (np.isfinite(a.factor) and 0 < a.factor <= 20):
+        print(f"tfr-hil bench console: error: --factor must be in (0, 20], got {a.factor}", file=sys.stderr)
+        return 2
+    err = Console(stderr=True, width=170)
+    res = measure(a.cycles, a.factor, a.satellite, a.seed, a.out,
+                  progress=lambda i, n: err.print(f"action {i}/{n}", end="\r"))
+    t = Table(title=f"console action latency, click to confirmation [ms wall], paced x{a.factor:g} "
+                    f"(period {res['period_wall_s'] * 1e3:.0f} ms wall), {a.satellite} satellite")
+    for col in ("action", "n", "median", "p95", "max"):
+        t.add_column(col, justify="right")
+    for k, r in res["actions"].items():
+        t.add_row(k, str(r["n"]), f"{r['median_ms']:.0f}", f"{r['p95_ms']:.0f}", f"{r['max_ms']:.0f}")
+    err.print(t)
+    for r in res["not_confirmed"]:
+        err.print(f"[red]not confirmed[/red] {r.get('action')}: {r.get('status')} {r.get('result')}")
+    if a.json:
+        print(json.dumps(res))
+    return 1 if res["not_confirmed"] else 0
 
 
 def main(argv=None) -> int:

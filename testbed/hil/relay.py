@@ -6,8 +6,13 @@ depend only on the seed and the frame sequence. Delivery happens only at
 the plant's phase "cmd" k (Zenoh ``tfr/plant/clock``): every frame due at or
 before (k + 1) T is forwarded, then ``tfr/sync/relay {k}`` is published.
 The satellite acts at period boundaries, so this resolution loses nothing
-it could observe; a frame that reaches the relay after its due time (a slow
-ground reply) goes out at the next phase.
+it could observe. A frame that reaches the relay after its phase (a slow
+ground reply, an operator's command) goes out at the next phase in lockstep,
+so runs stay reproducible. In paced and real time a ground frame goes out as
+soon as it arrives if it is due by the sim time already reached, (k + 1) T:
+the satellite still applies it only at that boundary, so the link model is
+unchanged, but an operator's command takes effect a period sooner (one
+period, not two, from the click to the satellite's ack).
 
 Outages, loss, jitter, duplication, reordering and the 18 kbps cap are the
 emulator's (``protocol.link_emulator`` docstring). Statistics are published on
@@ -20,6 +25,7 @@ import argparse
 import json
 import os
 import queue
+import select
 import signal
 import sys
 from pathlib import Path
@@ -70,18 +76,22 @@ def run(up: LinkConfig, down: LinkConfig, seed: int, period: float, connect: lis
     sub = z.declare_subscriber(KEY_CLOCK, on_clock)
     token = z.liveliness().declare_token(KEY_ALIVE.format(who="relay"))
     stats = {}
+    lockstep = True
     try:
         while True:
             try:
-                ev = q.get(timeout=1.0)
+                ev = q.get(timeout=1.0) if lockstep else q.get_nowait()
             except queue.Empty:
+                if not lockstep and select.select([relay.side_b.fileno()], [], [], 0.01)[0]:
+                    relay.pump()  # paced / real time: a ground frame goes down as it arrives (see above)
                 continue
             if ev.get("phase") == "end":
                 break
             if ev.get("phase") != "cmd":
                 continue
             k = int(ev["k"])
-            wait_s = 2.0 if ev.get("mode", "lockstep") == "lockstep" else 0.25 * period
+            lockstep = ev.get("mode", "lockstep") == "lockstep"
+            wait_s = 2.0 if lockstep else 0.25 * period
             if relay.side_a.stream:  # the satellite's period-k frames (its k + 1-th heartbeat) are in
                 relay.wait_heartbeats(Direction.UP, k + 1, wait_s)
             if relay.side_b.stream and k >= 1 and relay.heartbeats[Direction.DOWN] >= k - 1:
