@@ -144,3 +144,50 @@ def test_relay_process_is_independent_of_real_time_pacing():
     assert up["submitted"] == 600 and up["lost_random"] > 20 and up["duplicated"] > 5
     assert len(seen) == up["delivered"]
     assert seen != sorted(seen)  # jitter and reordering happened
+
+
+def test_relay_puts_frames_on_the_air_at_their_stamp_in_stamp_order():
+    """A frame signed ahead of the relay's sim time (a schedule carrying its modelled solve time) is
+    held until then; one signed earlier on another stream but sent after it (an operator's command)
+    goes first, and is delivered at once if due by the sim time reached. The satellite's parser
+    accepts both streams (MAVLink 2 replay state is per link id, system, component)."""
+    from protocol.link_emulator import LinkRelay
+    from protocol.mavlink import FrameParser, MavlinkEndpoint
+
+    key = bytes(range(32))
+    sat = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sat.bind(("127.0.0.1", 0))
+    sat.settimeout(0.0)
+    relay = LinkRelay(LinkEmulator(down=LinkConfig(latency_s=0.02)), peer_a=sat.getsockname())
+    ground = MavlinkEndpoint(2, 1, SigningConfig(key, link_id=2), peer=("127.0.0.1", relay.ports[1]))
+    d = dialect()
+    try:
+        relay.advance(5.0)  # the relay's phase: sim time (k + 1) T = 5 s
+        ground.send(d.MAVLink_tfr_schedule_ack_message(1, 1, 0, 0, 0, 0, 0, 1), 5.5)  # stamped ahead
+        ground.send(d.MAVLink_tfr_schedule_ack_message(2, 2, 0, 0, 0, 0, 0, 1), 4.0, stream=1)  # sent after
+        time.sleep(0.05)
+        assert relay.pump() == 1  # the command only: due 4.0 s + 0.02 s + serialisation <= 5 s
+        assert relay.transport_stats()["held"] == {"up": 0, "down": 1}
+        assert relay.advance(6.0) == 1  # the schedule goes on the air at 5.5 s
+        assert relay.transport_stats()["held"] == {"up": 0, "down": 0}
+        time.sleep(0.05)
+        frames = []
+        while True:
+            try:
+                frames.append(sat.recv(512))
+            except BlockingIOError:
+                break
+        parser = FrameParser(SigningConfig(key, link_id=1))
+        got = [parser.parse(f) for f in frames]
+        assert [[(r.msg.schedule_id, r.link_id) for r in g] for g, _ in got] == [[(2, 3)], [(1, 2)]]
+        assert all(not bad for _, bad in got)
+        # the main stream's later frames still pass the replay check; an older one on it does not
+        ok, bad = parser.parse(ground.send(d.MAVLink_tfr_schedule_ack_message(3, 3, 0, 0, 0, 0, 0, 1), 6.0))
+        assert len(ok) == 1 and not bad
+        replay = frames[1]
+        ok, bad = parser.parse(replay)
+        assert not ok and bad[0].reason == "replay"
+    finally:
+        relay.close()
+        ground.close()
+        sat.close()
