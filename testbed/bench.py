@@ -434,7 +434,7 @@ def add_parser(sub) -> None:
                    help="solves per instance for each CasADi solver (at most; fewer when slow)")
     m.set_defaults(func=cmd_bench)
     c = bs.add_parser("console", help="operator-action latency of the live console on a paced run (click to ack)")
-    c.add_argument("--cycles", type=_positive, default=5,
+    c.add_argument("--cycles", type=int, default=5,
                    help="action cycles (safe, mpc, controller piecewise, mpc, pause, resume)")
     c.add_argument("--factor", type=float, default=2.0, help="paced clock factor (sim s per wall s)")
     c.add_argument("--satellite", choices=("emulated", "firmware"), default="emulated")
@@ -444,27 +444,23 @@ def add_parser(sub) -> None:
     c.set_defaults(func=cmd_bench_console)
 
 
-def _positive(s: str) -> int:
-    import argparse
-
-    n = int(s)
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {n}")
-    return n
-
-
 def cmd_bench_console(a) -> int:
     from rich.console import Console
     from rich.table import Table
 
     from testbed.console.latency import measure
 
+    if a.cycles < 1:
+        raise ValueError(f"bench console --cycles {a.cycles}: must be an integer >= 1 (action cycles)")
     if not (np.isfinite(a.factor) and 0 < a.factor <= 20):
-        print(f"tfr-hil bench console: error: --factor must be in (0, 20], got {a.factor}", file=sys.stderr)
-        return 2
+        raise ValueError(f"bench console --factor {a.factor:g}: must be in (0, 20] (sim s per wall s)")
     err = Console(stderr=True, width=170)
-    res = measure(a.cycles, a.factor, a.satellite, a.seed, a.out,
-                  progress=lambda i, n: err.print(f"action {i}/{n}", end="\r"))
+    try:
+        res = measure(a.cycles, a.factor, a.satellite, a.seed, a.out,
+                      progress=lambda i, n: err.print(f"action {i}/{n}", end="\r"))
+    except RuntimeError as e:  # the run did not come up: its log is in its out directory
+        print(f"tfr-hil bench console: error: {e}", file=sys.stderr)
+        return 1
     t = Table(title=f"console action latency, click to confirmation [ms wall], paced x{a.factor:g} "
                     f"(period {res['period_wall_s'] * 1e3:.0f} ms wall), {a.satellite} satellite")
     for col in ("action", "n", "median", "p95", "max"):

@@ -75,3 +75,42 @@ def test_zero_repeats_is_refused_with_one_line():
         assert r.returncode == 2 and r.stdout == ""
         assert r.stderr.strip().splitlines() == [f"tfr-hil: error: bench mpc {flag} 0: must be an integer >= 1 "
                                                  "(solves per instance)"]
+
+
+@pytest.mark.parametrize("argv, msg", [
+    (["--cycles", "0"], "bench console --cycles 0: must be an integer >= 1 (action cycles)"),
+    (["--factor", "nan"], "bench console --factor nan: must be in (0, 20] (sim s per wall s)"),
+    (["--factor", "0"], "bench console --factor 0: must be in (0, 20] (sim s per wall s)"),
+])
+def test_bench_console_bad_input_exits_2_with_one_line(argv, msg):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    r = subprocess.run([sys.executable, "-m", "testbed.cli", "bench", "console", *argv], capture_output=True,
+                       text=True, cwd=Path(__file__).resolve().parents[1], timeout=120)
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr.strip().splitlines() == [f"tfr-hil: error: {msg}"]
+
+
+def test_bench_console_confirms_every_action_on_a_paced_run(tmp_path):
+    """`tfr-hil bench console` end to end: a real paced run with its console, one cycle of operator
+    actions through the HTTP API with the run's token; each is confirmed by the process that
+    applies it (the satellite's ack for safe / mpc / controller). Latencies are printed, not bounded."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    r = subprocess.run([sys.executable, "-m", "testbed.cli", "bench", "console", "--cycles", "1", "--factor", "4",
+                        "--out", str(tmp_path / "run"), "--json"], capture_output=True, text=True,
+                       cwd=Path(__file__).resolve().parents[1], timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    res = json.loads(r.stdout)
+    assert res["not_confirmed"] == []
+    assert {k: v["n"] for k, v in res["actions"].items()} == {"safe": 1, "mpc": 2, "controller": 1, "pause": 1,
+                                                             "resume": 1}
+    acts = [json.loads(x) for x in (tmp_path / "run" / "timeline.jsonl").read_text().splitlines()
+            if '"tfr/console/action"' in x]
+    assert [a["action"] for a in acts] == ["safe", "mpc", "controller", "mpc", "pause", "resume"]
+    assert "satellite: ACCEPTED controller PIECEWISE" in acts[2]["result"]

@@ -47,9 +47,9 @@ def _wait_ready(path: Path, proc: subprocess.Popen, timeout_s: float) -> dict:
 def measure(cycles: int = 5, factor: float = 2.0, satellite: str = "emulated", seed: int = 0,
             out: Path | None = None, progress=None) -> dict:
     """Fly a paced run and post ``cycles`` x CYCLE actions; per action the latencies [ms wall]."""
-    import httpx
+    from sim_plant.vehicle import load_vehicle
 
-    period_wall = 1.0 / factor  # the vehicle's control period is 1 s (vehicle TOML)
+    period_wall = load_vehicle("6dof").period / factor  # the run's default vehicle
     out = Path(out or tempfile.mkdtemp(prefix="tfr-console-latency-"))
     out.mkdir(parents=True, exist_ok=True)
     # enough sim time for every action (at most ~2 periods each) and the start-up
@@ -64,25 +64,24 @@ def measure(cycles: int = 5, factor: float = 2.0, satellite: str = "emulated", s
     failures: list[dict] = []
     try:
         info = _wait_ready(out / "console.ready", proc, 120)
-        token = Path(info["token_file"]).read_text().strip()
-        with httpx.Client(base_url=info["url"], headers={"X-Console-Token": token}, timeout=30) as c:
-            t_end = time.monotonic() + 60
-            while not any(r.get("key") == "tfr/gs/state" for r in c.get("/api/history").json()):
-                if time.monotonic() > t_end:
-                    raise RuntimeError("no ground telemetry on the console within 60 s wall")
-                time.sleep(0.2)
-            n, total = 0, cycles * len(CYCLE)
-            for _ in range(cycles):
-                for name, body in CYCLE:
-                    time.sleep(rng.uniform(0.0, period_wall))
-                    r = c.post(f"/api/action/{name}", json=body).json()
-                    if r.get("status") != "done":
-                        failures.append(r)
-                    else:
-                        lat.setdefault(name, []).append(r["latency_ms"])
-                    n += 1
-                    if progress:
-                        progress(n, total)
+        client = _Client(info["url"], Path(info["token_file"]).read_text().strip())
+        t_end = time.monotonic() + 60
+        while not any(r.get("key") == "tfr/gs/state" for r in client.get("/api/history")):
+            if time.monotonic() > t_end:
+                raise RuntimeError("no ground telemetry on the console within 60 s wall")
+            time.sleep(0.2)
+        n, total = 0, cycles * len(CYCLE)
+        for _ in range(cycles):
+            for name, body in CYCLE:
+                time.sleep(rng.uniform(0.0, period_wall))
+                r = client.post(f"/api/action/{name}", body)
+                if r.get("status") != "done":
+                    failures.append(r)
+                else:
+                    lat.setdefault(name, []).append(r["latency_ms"])
+                n += 1
+                if progress:
+                    progress(n, total)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGINT)  # the run stops its processes in its finally
@@ -97,3 +96,28 @@ def measure(cycles: int = 5, factor: float = 2.0, satellite: str = "emulated", s
     return {"factor": factor, "satellite": satellite, "period_wall_s": period_wall, "actions": rows,
             "not_confirmed": failures, "out": str(out)}
 
+
+class _Client:
+    """The console's HTTP API as the page uses it (stdlib urllib; the token in X-Console-Token)."""
+
+    def __init__(self, url: str, token: str):
+        self.url, self.token = url.rstrip("/"), token
+
+    def _req(self, path: str, body: dict | None = None):
+        import urllib.error
+        import urllib.request
+
+        data = None if body is None else json.dumps(body).encode()
+        req = urllib.request.Request(self.url + path, data=data, method="GET" if body is None else "POST",
+                                     headers={"X-Console-Token": self.token, "Content-Type": "application/json"})
+        try:
+            with urllib.request.urlopen(req, timeout=30) as r:
+                return json.loads(r.read())
+        except urllib.error.HTTPError as e:  # a refused action still answers its record
+            return json.loads(e.read())
+
+    def get(self, path: str):
+        return self._req(path)
+
+    def post(self, path: str, body: dict) -> dict:
+        return self._req(path, body)
