@@ -32,7 +32,7 @@ def _outcomes(d) -> dict:
 @pytest.fixture(scope="module")
 def cluster():
     c = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                 dashboard_address=None)
+                                 dashboard_address="127.0.0.1:0")
     try:
         yield c
     finally:

@@ -227,7 +227,8 @@ class LocalPool(Executor):
 class DaskExecutor:
     """A ``distributed`` client's ``concurrent.futures`` executor (``pure=False``: every submit is
     its own task). ``scheduler``: a running cluster's address; else a LocalCluster of
-    ``workers`` single-threaded processes on 127.0.0.1 (no dashboard)."""
+    ``workers`` single-threaded processes on 127.0.0.1 (its dashboard on a free loopback port:
+    ``dashboard_address=None`` does not turn it off in this distributed, it takes 8787)."""
 
     def __init__(self, scheduler: str | None = None, workers: int | None = None, timeout_s: float = 20.0):
         import dask
@@ -239,7 +240,7 @@ class DaskExecutor:
                 raise ValueError(f"--workers must be >= 1, got {workers}")
             with dask.config.set({"distributed.worker.profile.enabled": False}):  # handed to the workers
                 self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                            host="127.0.0.1", dashboard_address=None)
+                                            host="127.0.0.1", dashboard_address="127.0.0.1:0")
             self.client = Client(self.cluster)
         else:
             try:
