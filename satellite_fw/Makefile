@@ -100,13 +100,13 @@ FUZZ_COV  := -fsanitize=fuzzer-no-link -fsanitize-coverage-ignorelist=fuzz/cover
 FUZZ_TIME ?= 20
 FUZZ_MAX_LEN ?= 1024
 
-$(BUILD)/fuzz/obj/%.o: src/%.c $(GEN)/STAMP | $(BUILD)/gen/vehicle_gen.c
+$(BUILD)/fuzz/obj/%.o: src/%.c $(GEN)/STAMP fuzz/coverage_ignore.txt | $(BUILD)/gen/vehicle_gen.c
 	@mkdir -p $(@D)
 	$(SAN_CC) $(SAN_FLAGS) $(FUZZ_COV) -c $< -o $@
-$(BUILD)/fuzz/obj/vehicle_gen.o: $(BUILD)/gen/vehicle_gen.c
+$(BUILD)/fuzz/obj/vehicle_gen.o: $(BUILD)/gen/vehicle_gen.c fuzz/coverage_ignore.txt
 	@mkdir -p $(@D)
 	$(SAN_CC) $(SAN_FLAGS) $(FUZZ_COV) -c $< -o $@
-$(BUILD)/fuzz/obj/tfr_can.o: $(GEN)/STAMP
+$(BUILD)/fuzz/obj/tfr_can.o: $(GEN)/STAMP fuzz/coverage_ignore.txt
 	@mkdir -p $(@D)
 	$(SAN_CC) $(SAN_FLAGS) $(FUZZ_COV) -c $(GEN)/can/tfr_can.c -o $@
 $(BUILD)/fuzz/%: fuzz/%.c fuzz/fuzz_input.h fuzz/coverage_ignore.txt $(FUZZ_OBJ)
