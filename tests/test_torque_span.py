@@ -3,9 +3,12 @@
 The remaining thrusters' torques (vehicle TOML, thesis Table 6.1: L = 0.0965 m [...]) can produce
 every body torque with non-negative thrust iff they positively span R^3: rank 3 and some strictly
 positive combination sums to zero (Farkas; an LP, w >= 1, V w = 0). Where they do not, one torque
-direction is lost: the attitude is then controllable only through gyroscopic coupling (rotating about
-the other axes), which no 20 s plan of the MPC finds (measured: failure sets 1+8, 2+7, 3+10, 6+11, seed 0,
-both maneuvers, noise and truth errors, 8 of 8 runs fail). So these counts bound the coverage of a
+direction is lost. The attitude stays controllable without it (thesis 3.3: the Lie bracket of the
+rotations about the two other body axes turns the body about the lost one; e.g. with 1+8 failed, no
++y torque, roll and yaw sequences still reach every pitch), but only through such rotation sequences,
+which the MPC's 20 s plans start and do not settle (measured: failure sets 1+8, 2+7, 3+10, 6+11, seed 0,
+both maneuvers, noise and truth errors, 8 of 8 runs fail; 1+8 representative announced: 7 mm off, roll
+and yaw swinging +-10-15 deg for 250 s, 9.5 deg off at 300 s). So these counts bound the coverage of a
 controller that needs the torques spanned: doubles 60/66 = 90.9 %, triples 160/220 = 72.7 % (the thesis's
 MPC figures over symmetry classes: 85.7 % and 71.4 %; issue 16 asks >= 95 % and >= 90 %).
 """
