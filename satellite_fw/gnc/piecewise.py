@@ -178,20 +178,28 @@ def plan_piecewise(vehicle, mask, x0: np.ndarray, x_goal: np.ndarray) -> Plan:
     return _plan_3dof(cap, rows, x0, x_goal, delta, dist)
 
 
-def replan(vehicle, mask, x: np.ndarray, x_goal: np.ndarray) -> Plan:
-    """The plan from the rest state ``x`` at any attitude (a re-plan in flight): as plan_piecewise,
-    but when the attitude differs from the goal's the return rotations are the proper Euler sequence
-    a-b-a (a, b the plan's torque axes) from the translation attitude to the goal attitude."""
+def replan(vehicle, mask, x: np.ndarray, x_goal: np.ndarray, last_axes: tuple[int, ...] = ()) -> Plan:
+    """The plan from the rest state ``x`` at any attitude (a re-plan in flight). When the attitude differs
+    from the goal's, each candidate of plan_piecewise from ``x``'s position at the goal attitude (its
+    translation attitude q2 = R_a2(beta) R_a1(alpha) q_goal, its return rotations -beta, -alpha) gets its
+    two outgoing rotations replaced by the proper Euler sequence a-b-a from ``x``'s attitude to q2
+    (_euler_legs); the least total angle wins. The corrections are flown before the translation, whose
+    position loop takes the stray velocity they leave, and the way back to the goal attitude is the two
+    rotations of a plan from rest: a third return rotation, flown about the axis that turns the one-way
+    force axis, leaves along it a velocity that no force can brake at the goal attitude (thruster 9
+    failed, FDI isolation at 2-8 s: 0.2-0.8 mm/s along +y into the hold, 7 of 20 noisy runs drifted
+    out of the band)."""
     x = np.asarray(x, float)
     if vehicle.dof == 6:
+        x_goal = np.asarray(x_goal, float)
         x_same = x.copy()
         x_same[6:10] = x_goal[6:10]
         plan = plan_piecewise(vehicle, mask, x_same, x_goal)  # the capability check
         if np.allclose(np.abs(x[6:10] @ x_goal[6:10]), 1.0, atol=1e-9):
             return plan_piecewise(vehicle, mask, x, x_goal)
-        delta = np.asarray(x_goal, float)[0:3] - x[0:3]
-        return _plan_6dof(plan.capability, plan.wrench_rows, x, np.asarray(x_goal, float), delta,
-                          float(np.linalg.norm(delta)))
+        delta = x_goal[0:3] - x[0:3]
+        return _plan_6dof(plan.capability, plan.wrench_rows, x_same, x_goal, delta, float(np.linalg.norm(delta)),
+                          q_start=x[6:10] / np.linalg.norm(x[6:10]), last_axes=last_axes)
     return plan_piecewise(vehicle, mask, x, x_goal)
 
 
@@ -221,11 +229,34 @@ def _return_legs(i1: int, i2: int, q2, qg, state) -> list[Leg]:
             Leg(LegKind.ROTATE, a, g3, state(np.asarray(qg, float)))]
 
 
-def _plan_6dof(cap, rows, x0, x_goal, delta, dist) -> Plan:
+def _euler_legs(torque_axes, q_from, q_to, state) -> tuple[float, list[Leg]]:
+    """(total angle [rad], legs): the least-angle _return_legs from q_from to q_to over the pairs of
+    ``torque_axes`` (in their order, the first pair kept on a tie)."""
+    best = None
+    for i in range(len(torque_axes)):
+        for j in range(i + 1, len(torque_axes)):
+            legs = _return_legs(torque_axes[i], torque_axes[j], q_from, q_to, state)
+            cost = sum(abs(leg.angle) for leg in legs)
+            if best is None or cost < best[0] - 1e-9:
+                best = (cost, legs)
+    return best
+
+
+def _plan_6dof(cap, rows, x0, x_goal, delta, dist, q_start=None, last_axes=()) -> Plan:
+    """The 6DOF plan from ``x0`` (at the goal attitude) to ``x_goal``. ``q_start``: the body's attitude
+    when it differs from x0's (replan): the outgoing rotations are then _euler_legs from q_start to
+    the candidate's translation attitude, and their angle counts in its cost."""
     from sim_plant.dynamics import dcm
 
     I3 = np.eye(3)
     q0 = x0[6:10] / np.linalg.norm(x0[6:10])
+    r0, rg = x0[0:3], x_goal[0:3]
+
+    def state(r, q):
+        x = x_goal.copy()
+        x[0:3], x[6:10] = r, q
+        return x
+
     best = None
     if dist > 0:
         d_body = dcm(q0) @ (delta / dist)
@@ -236,29 +267,27 @@ def _plan_6dof(cap, rows, x0, x_goal, delta, dist) -> Plan:
                 for fa in cap.force_axes:
                     for sgn in (1, -1):
                         for alpha, beta in _align(I3[i1], I3[i2], sgn * I3[fa], d_body):
-                            cost = abs(alpha) + abs(beta)
-                            if best is None or cost < best[0] - 1e-9:
-                                best = (cost, i1, i2, fa, sgn, alpha, beta)
-    if best is None:  # no translation needed (or degenerate): hold the goal
+                            cost, pre = abs(alpha) + abs(beta), None
+                            if q_start is not None:
+                                q1 = qmul(quat_from_axis_angle(I3[i1], alpha), q0)
+                                q2 = qmul(quat_from_axis_angle(I3[i2], beta), q1)
+                                c_pre, pre = _euler_legs(cap.torque_axes, q_start, q2, lambda q: state(r0, q))
+                                cost += c_pre
+                            rank = 0 if not last_axes or i1 in last_axes else 1
+                            if best is None or rank < best[0][0] or (rank == best[0][0] and cost < best[0][1] - 1e-9):
+                                best = ((rank, cost), i1, i2, fa, sgn, alpha, beta, pre)
+    if best is None:  # no translation needed (or degenerate): hold the goal (after turning to its attitude)
         fa = cap.force_axes[0]
-        return Plan(cap, fa, 1, (Leg(LegKind.TRANSLATE, fa, 0.0, x_goal.copy()),), rows)
-    _, i1, i2, fa, sgn, alpha, beta = best
+        legs = [] if q_start is None else _euler_legs(cap.torque_axes, q_start, q0, lambda q: state(rg, q))[1]
+        legs = [leg for leg in legs if abs(leg.angle) > 1e-9] + [Leg(LegKind.TRANSLATE, fa, 0.0, x_goal.copy())]
+        return Plan(cap, fa, 1, tuple(legs), rows)
+    _, i1, i2, fa, sgn, alpha, beta, pre = best
     q1 = qmul(quat_from_axis_angle(I3[i1], alpha), q0)
     q2 = qmul(quat_from_axis_angle(I3[i2], beta), q1)
-
-    def state(r, q):
-        x = x_goal.copy()
-        x[0:3], x[6:10] = r, q
-        return x
-
-    r0, rg = x0[0:3], x_goal[0:3]
-    legs = [Leg(LegKind.ROTATE, i1, alpha, state(r0, q1)), Leg(LegKind.ROTATE, i2, beta, state(r0, q2)),
-            Leg(LegKind.TRANSLATE, fa, 0.0, state(rg, q2))]
-    if np.allclose(np.abs(q0 @ x_goal[6:10]), 1.0, atol=1e-9):
-        legs += [Leg(LegKind.ROTATE, i2, -beta, state(rg, q1)),
-                 Leg(LegKind.ROTATE, i1, -alpha, state(rg, x_goal[6:10]))]
-    else:  # a re-plan from another attitude (replan)
-        legs += _return_legs(i1, i2, q2, x_goal[6:10] / np.linalg.norm(x_goal[6:10]), lambda q: state(rg, q))
+    legs = (pre if pre is not None else
+            [Leg(LegKind.ROTATE, i1, alpha, state(r0, q1)), Leg(LegKind.ROTATE, i2, beta, state(r0, q2))])
+    legs += [Leg(LegKind.TRANSLATE, fa, 0.0, state(rg, q2)), Leg(LegKind.ROTATE, i2, -beta, state(rg, q1)),
+             Leg(LegKind.ROTATE, i1, -alpha, state(rg, x_goal[6:10]))]
     legs = [leg for leg in legs if leg.kind is LegKind.TRANSLATE or abs(leg.angle) > 1e-9]
     return Plan(cap, fa, sgn, tuple(legs), rows)
 
@@ -516,7 +545,8 @@ class PiecewiseController:
             xr = x.copy()
             xr[nf:2 * nf] = 0.0
             xr[nx - (3 if nf == 3 else 1):] = 0.0
-            self.plan, self.i, self.nulling = replan(v, self._mask, xr, self._goal), 0, False
+            last = tuple(int(u) for u in np.flatnonzero(self._s_one))  # replan: the last rotation about a one-way axis
+            self.plan, self.i, self.nulling = replan(v, self._mask, xr, self._goal, last), 0, False
             self.ref = self.plan.legs[0].x_ref
             self.pd.set_reference(self.ref, resample=True)
             self.leg_log.append((float(t), 0, "re-plan: " + self.plan.legs[0].label()))
