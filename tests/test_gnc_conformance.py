@@ -177,3 +177,42 @@ def test_piecewise_replan_after_a_switch_c_matches_python(cg):
         worst = max(worst, float(np.max(np.abs(f_py - f_c))))
     assert worst <= TOL_N, f"max |f_py - f_c| = {worst:.3g} N"
     assert py.i == cg.lib.onboard_leg(buf) and py.i >= 2
+
+
+def test_piecewise_replan_after_the_fdi_isolation_c_matches_python(cg, monkeypatch):
+    """The FDI default (thruster 9 not announced; noise, truth errors, Kalman filter): the FDI isolates it a
+    few seconds in, the controller is rebuilt with the mask and flown from the state the failure-unaware plan
+    left (turned, rotating), nulls the rates and re-plans with the Euler corrections before the translation
+    and two return rotations. The rebuilt controller's recorded inputs (the filter's estimates, from the
+    rebuild on) replayed into C and Python give the same forces to 1e-9."""
+    import testbed.sim as sim
+
+    v = load_vehicle("6dof")
+    x0, xg = maneuver(6, "representative")
+    built = []  # per controller the sim built: its (k, t, x) inputs
+
+    def recording(vehicle, mask, x_ref, opts, factory=sim.CONTROLLERS["piecewise"]):
+        ctrl, log = factory(vehicle, mask, x_ref, opts), []
+        built.append((np.asarray(mask, bool).copy(), log))
+        step = ctrl.step
+        ctrl.step = lambda k, t, x: (log.append((k, t, np.array(x, float))), step(k, t, x))[1]
+        return ctrl
+
+    monkeypatch.setitem(sim.CONTROLLERS, "piecewise", recording)
+    res = run_sim(SimOptions(controller="piecewise", failed=(9,), duration_s=150.0, noise=True, truth_errors=True,
+                             estimator="kf", seed=3, announce=False))
+    assert [i["thruster"] for i in res.summary["fdi"]["isolations"]] == [9]
+    assert len(built) == 2 and list(np.flatnonzero(built[1][0])) == [8] and 1 <= built[1][1][0][0] <= 15
+    py = onboard("piecewise", v, v.mask([9]), x0, xg)
+    buf, rc = cg.controller("6dof", ONBOARD["piecewise"], 1 << 8, x0, xg)
+    assert rc == 0
+    worst = 0.0
+    for k, t, x in built[1][1]:
+        f_py = np.asarray(py.step(k, t, x), float)
+        f_c = cg.step(buf, k, t, x, v.n_thrusters)
+        worst = max(worst, float(np.max(np.abs(f_py - f_c))))
+    assert worst <= TOL_N, f"max |f_py - f_c| = {worst:.3g} N"
+    kinds = [leg.kind.value for leg in py.plan.legs]
+    assert any(label.startswith("re-plan") for _, _, label in py.leg_log) and len(kinds) >= 5
+    assert kinds[-3:] == ["translate", "rotate", "rotate"] and py.plan.legs[-1].axis == 1
+    assert py.i == cg.lib.onboard_leg(buf) == len(kinds) - 1  # through every leg to the hold

@@ -132,7 +132,9 @@ def test_return_rotation_keeps_one_way_velocity_on_the_braked_side():
     stopped. In a return rotation the brake's aim along the goal's y is min(v_y, -v_margin): a +y drift is
     aimed at -v_margin, a drift already beyond -v_margin on the braked side is left alone; x and z (both ways)
     are aimed at the reference's 0. The margin applies while the body is on the +y side of the hold point;
-    beyond it (-y side) the aim is min(v_y, 0). Before the translation the aim is the reference's velocity."""
+    beyond it (-y side) the aim is 0: neither pushed further nor left drifting away from the hold point (the
+    noise-free FDI run: 1.35 mm/s left alone carried it 3.4 cm past). Before the translation the aim is the
+    reference's velocity."""
     from satellite_fw.gnc.piecewise import PiecewiseController
 
     x0, goal = maneuver(6)
@@ -144,8 +146,10 @@ def test_return_rotation_keeps_one_way_velocity_on_the_braked_side():
     np.testing.assert_allclose(pc._v_ref(x), [0.0, -pc.v_margin, 0.0], atol=1e-15)
     x[3:6] = [0.001, -0.005, -0.002]
     np.testing.assert_allclose(pc._v_ref(x), [0.0, -0.005, 0.0], atol=1e-15)
-    x[1] = pc._goal[1] - 0.01  # beyond the hold point on the braked side: no push
+    x[1] = pc._goal[1] - 0.01  # beyond the hold point on the braked side: no push, and a drift there braked
     x[3:6] = [0.001, 0.0004, -0.002]
+    np.testing.assert_allclose(pc._v_ref(x), [0.0, 0.0, 0.0], atol=1e-15)
+    x[3:6] = [0.001, -0.005, -0.002]
     np.testing.assert_allclose(pc._v_ref(x), [0.0, 0.0, 0.0], atol=1e-15)
     first = PiecewiseController(V6, V6.mask([9]), x0, goal)
     np.testing.assert_array_equal(first._v_ref(x), first.ref[3:6])
@@ -201,3 +205,37 @@ def test_rate_nulling_does_not_wait_for_a_rate_it_can_only_brake_impurely():
         pc.step(0, 0.0, x)
         assert any(label.startswith("re-plan") for _, _, label in pc.leg_log) is replans, pc.leg_log
         assert pc.nulling is not replans
+
+
+def test_replan_from_another_attitude_returns_as_a_plan_from_rest():
+    """A re-plan at rest away from the goal attitude (the FDI isolates thruster 9 a few seconds in, after the
+    failure-unaware plan turned the body): the Euler corrections to the translation attitude fly before the
+    translation, and the way back is the two rotations of a plan from rest, -beta then -alpha, the last about
+    body y, the axis along which thruster 9 leaves a pure force one way only (a third return rotation about x
+    turns that axis and leaves along it a velocity no force brakes at the goal attitude). Geometry: each leg's
+    reference is its predecessor's turned by the leg's angle about the leg's body axis."""
+    from satellite_fw.gnc.piecewise import replan
+    from sim_plant.dynamics import attitude_error_deg, qmul
+
+    x0, goal = maneuver(6)
+    mask = V6.mask([9])
+    x = x0.copy()
+    x[0:3] += [0.004, -0.003, 0.002]
+    x[6:10] = quat_from_axis_angle(np.array([0.6, 0.0, 0.8]), np.radians(37.0))  # 37 deg off, about x and z
+    plan = replan(V6, mask, x, goal, last_axes=(1,))
+    kinds = [leg.kind for leg in plan.legs]
+    j = kinds.index(LegKind.TRANSLATE)
+    assert kinds[j + 1:] == [LegKind.ROTATE, LegKind.ROTATE] and 1 <= j <= 3
+    back, last = plan.legs[j + 1], plan.legs[j + 2]
+    assert last.axis == 1 and attitude_error_deg(last.x_ref[6:10], goal[6:10]) < 1e-9
+    q = x[6:10]
+    for leg in plan.legs:
+        if leg.kind is LegKind.ROTATE:
+            q = qmul(quat_from_axis_angle(np.eye(3)[leg.axis], leg.angle), q)
+        assert attitude_error_deg(q, leg.x_ref[6:10]) < 1e-9, leg.label()
+        assert leg.kind is not LegKind.TRANSLATE or np.allclose(leg.x_ref[0:3], goal[0:3])
+    assert np.allclose([leg.x_ref[0:3] for leg in plan.legs[:j]], x[0:3])  # corrections in place
+    # the translation's force axis points from x to the goal
+    e_f = dcm(plan.legs[j].x_ref[6:10]).T @ (plan.force_sign * np.eye(3)[plan.force_axis])
+    np.testing.assert_allclose(e_f, (goal[0:3] - x[0:3]) / np.linalg.norm(goal[0:3] - x[0:3]), atol=1e-9)
+    assert back.axis == 0 and abs(back.angle) > np.radians(1.0) and abs(last.angle) > np.radians(1.0)

@@ -461,10 +461,12 @@ class PiecewiseController:
         (after the translation, before the hold): along each one-way axis e_u of the goal attitude
         (s_u: the sign its pure force pushes) the velocity is kept on the side that force brakes, at least
         v_margin there, s_u (e_u . v_ref) = min(s_u (e_u . v), -v_margin), while the position is on the
-        unbraked side of the hold point (s_u e_u . (r - r_hold) > 0; beyond it the margin is 0: the motion
-        toward the braked side is left alone but not pushed, so the body does not run off the band). At the
-        goal attitude a velocity along +s_u e_u has no stopping force, and the rotations still to fly add a
-        stray velocity of either sign; a margin on the braked side absorbs it, the hold then brakes it."""
+        unbraked side of the hold point (s_u e_u . (r - r_hold) > 0). Beyond it the aim is 0 both ways: the
+        body is not pushed further, and a motion toward the braked side is braked too (left alone, a drift
+        of 1.35 mm/s through the 30 s of the return rotations carried the body 3.4 cm past the hold point,
+        out of the band on the side where no force pushes back). At the goal attitude a velocity along
+        +s_u e_u has no stopping force, and the rotations still to fly add a stray velocity of either sign;
+        a margin on the braked side absorbs it, the hold then brakes it."""
         nf = self._nf
         v_ref = self.ref[nf:2 * nf].copy()
         if self.v_margin <= 0.0 or self.i == len(self.plan.legs) - 1 or not self._after_translation():
@@ -472,8 +474,8 @@ class PiecewiseController:
         R = dcm(self._goal[6:10]).T if nf == 3 else rot2(self._goal[4])  # goal body -> inertial
         for u in np.flatnonzero(self._s_one):
             e, s = R[:, u], self._s_one[u]
-            margin = self.v_margin if s * float(e @ (x[0:nf] - self._goal[0:nf])) > 0.0 else 0.0
-            v_ref = v_ref + e * (s * min(s * float(e @ x[nf:2 * nf]), -margin))
+            above = s * float(e @ (x[0:nf] - self._goal[0:nf])) > 0.0
+            v_ref = v_ref + e * (s * min(s * float(e @ x[nf:2 * nf]), -self.v_margin) if above else 0.0)
         return v_ref
 
     def _leg_done(self, x: np.ndarray) -> bool:

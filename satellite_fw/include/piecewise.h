@@ -23,7 +23,7 @@
 #include "pd.h"
 #include "vehicle.h"
 
-#define PW_MAX_LEGS 6 /* 2 rotations, the translation, up to 3 return rotations (a re-plan) */
+#define PW_MAX_LEGS 6 /* up to 3 outgoing rotations (a re-plan), the translation, 2 return rotations */
 
 enum pw_leg_kind { PW_ROTATE = 0, PW_TRANSLATE = 1 };
 
@@ -78,10 +78,14 @@ void pw_pure_force_capacities(const struct tfr_vehicle *v, uint16_t mask, int ax
  */
 int pw_plan(const struct tfr_vehicle *v, uint16_t mask, const double *x0, const double *x_goal, struct pw_plan *plan);
 /**
- * Plan from the rest state x at any attitude (a re-plan in flight): as pw_plan, but when the attitude
- * differs from the goal's the return rotations are the Euler sequence a-b-a to the goal attitude.
+ * Plan from the rest state x at any attitude (a re-plan in flight): as pw_plan from x's position at the goal
+ * attitude, but when x's attitude differs from the goal's each candidate's outgoing rotations are the Euler
+ * sequence a-b-a from x's attitude to its translation attitude (counted in its cost); the return is the two
+ * rotations of a plan from rest, the last about a one-way force axis (s_one[u] != 0; NULL: none) when a
+ * candidate allows it.
  */
-int pw_replan(const struct tfr_vehicle *v, uint16_t mask, const double *x, const double *x_goal, struct pw_plan *plan);
+int pw_replan(const struct tfr_vehicle *v, uint16_t mask, const double *x, const double *x_goal, const double *s_one,
+              struct pw_plan *plan);
 /** Plan and set up the tracker (force_fraction from tfr_gnc); errors as pw_plan. */
 int piecewise_init(struct piecewise *pw, const struct tfr_vehicle *v, uint16_t mask, const double *x0,
                    const double *x_goal);

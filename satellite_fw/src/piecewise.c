@@ -164,24 +164,28 @@ static void quat_axis(int axis, double angle, double *q)
     q[3] = cos(angle / 2);
 }
 
+/* A proper Euler sequence a-b-a: its axes, angles [rad], total angle and the attitudes after each rotation. */
+struct euler3 {
+    double cost;
+    int a, b;
+    double g[3];
+    double qa[4], qb[4];
+};
+
 /*
- * Rotations from q2 to the goal attitude about body axes a, b, a ((a, b) = (i2, i1) or (i1, i2)): the
- * first two put the body a axis on the goal's (align), the third about a closes the rest; least total
- * angle (piecewise.py _return_legs).
+ * Rotations from q_from to q_to about body axes a, b, a ((a, b) = (i2, i1) or (i1, i2)): the first two put
+ * the body a axis on q_to's (align), the third about a closes the rest; least total angle
+ * (piecewise.py _return_legs).
  */
-static void return_legs(const struct tfr_vehicle *v, struct pw_plan *p, int i1, int i2, const double *q2,
-                        const double *xg)
+static void euler_pair(const struct tfr_vehicle *v, int i1, int i2, const double *q_from, const double *q_to,
+                       struct euler3 *e)
 {
     static const double I3[3][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}};
-    double n = sqrt(xg[6] * xg[6] + xg[7] * xg[7] + xg[8] * xg[8] + xg[9] * xg[9]), qg[4];
-    for (int i = 0; i < 4; i++) qg[i] = xg[6 + i] / n;
     double Rg[3][3], R2[3][3];
-    vehicle_body_to_inertial(v, qg, Rg);
-    vehicle_body_to_inertial(v, q2, R2);
+    vehicle_body_to_inertial(v, q_to, Rg);
+    vehicle_body_to_inertial(v, q_from, R2);
     const int order[2][2] = {{i2, i1}, {i1, i2}};
     bool found = false;
-    double best = 0.0, bg[3] = {0}, bqa[4] = {0}, bqb[4] = {0};
-    int ba = 0, bb = 0;
     for (int o = 0; o < 2; o++) {
         int a = order[o][0], b = order[o][1];
         double ga[3] = {Rg[0][a], Rg[1][a], Rg[2][a]}, d[3], roots[2][2];
@@ -190,43 +194,73 @@ static void return_legs(const struct tfr_vehicle *v, struct pw_plan *p, int i1, 
         for (int r = 0; r < nr; r++) {
             double qx[4], qa[4], qb[4], qc[4], qr[4];
             quat_axis(a, roots[r][0], qx);
-            qmul(qx, q2, qa);
+            qmul(qx, q_from, qa);
             quat_axis(b, roots[r][1], qx);
             qmul(qx, qa, qb);
             qc[0] = -qb[0];
             qc[1] = -qb[1];
             qc[2] = -qb[2];
             qc[3] = qb[3];
-            qmul(qg, qc, qr);
+            qmul(q_to, qc, qr);
             double g3 = pd_pymod(2.0 * atan2(qr[a], qr[3]) + TFR_PI, 2 * TFR_PI) - TFR_PI;
             double cost = fabs(roots[r][0]) + fabs(roots[r][1]) + fabs(g3);
-            if (!found || cost < best - 1e-9) {
+            if (!found || cost < e->cost - 1e-9) {
                 found = true;
-                best = cost;
-                ba = a;
-                bb = b;
-                bg[0] = roots[r][0];
-                bg[1] = roots[r][1];
-                bg[2] = g3;
-                memcpy(bqa, qa, sizeof qa);
-                memcpy(bqb, qb, sizeof qb);
+                e->cost = cost;
+                e->a = a;
+                e->b = b;
+                e->g[0] = roots[r][0];
+                e->g[1] = roots[r][1];
+                e->g[2] = g3;
+                memcpy(e->qa, qa, sizeof qa);
+                memcpy(e->qb, qb, sizeof qb);
             }
         }
     }
-    const double *rg = xg;
-    leg_set(p, PW_ROTATE, ba, bg[0], xg, 13, rg, 3, bqa, 4, 6);
-    leg_set(p, PW_ROTATE, bb, bg[1], xg, 13, rg, 3, bqb, 4, 6);
-    leg_set(p, PW_ROTATE, ba, bg[2], xg, 13, rg, 3, qg, 4, 6);
 }
 
+/* The least-angle euler_pair from q_from to q_to over the pairs of available torque axes (piecewise.py _euler_legs). */
+static void euler_legs(const struct tfr_vehicle *v, const struct pw_capability *c, const double *q_from,
+                       const double *q_to, struct euler3 *best)
+{
+    bool found = false;
+    for (int i = 0; i < c->n_torque; i++)
+        for (int j = i + 1; j < c->n_torque; j++) {
+            struct euler3 e;
+            euler_pair(v, c->torque_axes[i], c->torque_axes[j], q_from, q_to, &e);
+            if (!found || e.cost < best->cost - 1e-9) {
+                found = true;
+                *best = e;
+            }
+        }
+}
+
+/* The legs of an Euler sequence ending at q_to, at position r (zero rotations dropped). */
+static void euler_set(struct pw_plan *p, const struct euler3 *e, const double *q_to, const double *xg, const double *r)
+{
+    leg_set(p, PW_ROTATE, e->a, e->g[0], xg, 13, r, 3, e->qa, 4, 6);
+    leg_set(p, PW_ROTATE, e->b, e->g[1], xg, 13, r, 3, e->qb, 4, 6);
+    leg_set(p, PW_ROTATE, e->a, e->g[2], xg, 13, r, 3, q_to, 4, 6);
+}
+
+/*
+ * The 6DOF plan from x0 (at the goal attitude) to xg (piecewise.py _plan_6dof). q_start (NULL: x0's attitude):
+ * the body's attitude in a re-plan; each candidate's outgoing rotations are then the Euler sequence from
+ * q_start to its translation attitude, counted in its cost, and (s_one not NULL, some one-way axis) candidates
+ * whose last return rotation is about a one-way force axis rank first.
+ */
 static void plan_6dof(const struct tfr_vehicle *v, struct pw_plan *p, const double *x0, const double *xg,
-                      const double *delta, double dist)
+                      const double *delta, double dist, const double *q_start, const double *s_one)
 {
     static const double I3[3][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}};
     double qn = sqrt(x0[6] * x0[6] + x0[7] * x0[7] + x0[8] * x0[8] + x0[9] * x0[9]), q0[4];
     for (int i = 0; i < 4; i++) q0[i] = x0[6 + i] / qn;
+    bool any_last = false;
+    for (int u = 0; s_one != NULL && u < 3; u++) any_last |= s_one[u] != 0.0;
     bool found = false;
+    int best_rank = 0;
     double best[7] = {0}; /* cost, i1, i2, fa, sgn, alpha, beta */
+    struct euler3 best_pre = {0};
     if (dist > 0) {
         double R[3][3], db[3], u[3];
         vehicle_body_to_inertial(v, q0, R); /* dcm(q0) = R^T */
@@ -245,19 +279,37 @@ static void plan_6dof(const struct tfr_vehicle *v, struct pw_plan *p, const doub
                         int nr = align(I3[i1], I3[i2], e, db, roots);
                         for (int r = 0; r < nr; r++) {
                             double cost = fabs(roots[r][0]) + fabs(roots[r][1]);
-                            if (!found || cost < best[0] - 1e-9) {
+                            struct euler3 pre = {0};
+                            if (q_start != NULL) {
+                                double qa[4], qb[4], q1[4], q2[4];
+                                quat_axis(i1, roots[r][0], qa);
+                                qmul(qa, q0, q1);
+                                quat_axis(i2, roots[r][1], qb);
+                                qmul(qb, q1, q2);
+                                euler_legs(v, c, q_start, q2, &pre);
+                                cost += pre.cost;
+                            }
+                            int rank = !any_last || s_one[i1] != 0.0 ? 0 : 1;
+                            if (!found || rank < best_rank || (rank == best_rank && cost < best[0] - 1e-9)) {
                                 found = true;
+                                best_rank = rank;
                                 double b7[7] = {cost, i1, i2, fa, sg, roots[r][0], roots[r][1]};
                                 memcpy(best, b7, sizeof b7);
+                                best_pre = pre;
                             }
                         }
                     }
             }
     }
     p->n_legs = 0;
-    if (!found) { /* no translation needed (or degenerate): hold the goal */
+    if (!found) { /* no translation needed (or degenerate): hold the goal (after turning to its attitude) */
         p->force_axis = p->cap.force_axes[0];
         p->force_sign = 1;
+        if (q_start != NULL) {
+            struct euler3 pre;
+            euler_legs(v, &p->cap, q_start, q0, &pre);
+            euler_set(p, &pre, q0, xg, xg);
+        }
         leg_set(p, PW_TRANSLATE, p->force_axis, 0.0, xg, 13, xg, 3, &xg[6], 4, 6);
         return;
     }
@@ -270,17 +322,15 @@ static void plan_6dof(const struct tfr_vehicle *v, struct pw_plan *p, const doub
     p->force_axis = (int)best[3];
     p->force_sign = (int)best[4];
     const double *r0 = x0, *rg = xg;
-    leg_set(p, PW_ROTATE, i1, alpha, xg, 13, r0, 3, q1, 4, 6);
-    leg_set(p, PW_ROTATE, i2, beta, xg, 13, r0, 3, q2, 4, 6);
-    leg_set(p, PW_TRANSLATE, p->force_axis, 0.0, xg, 13, rg, 3, q2, 4, 6);
-    double qq = 0.0;
-    for (int i = 0; i < 4; i++) qq += q0[i] * xg[6 + i];
-    if (fabs(fabs(qq) - 1.0) <= 1e-9 + 1e-5) { /* numpy.allclose(atol 1e-9): back the same way */
-        leg_set(p, PW_ROTATE, i2, -beta, xg, 13, rg, 3, q1, 4, 6);
-        leg_set(p, PW_ROTATE, i1, -alpha, xg, 13, rg, 3, &xg[6], 4, 6);
-        return;
+    if (q_start != NULL) {
+        euler_set(p, &best_pre, q2, xg, r0);
+    } else {
+        leg_set(p, PW_ROTATE, i1, alpha, xg, 13, r0, 3, q1, 4, 6);
+        leg_set(p, PW_ROTATE, i2, beta, xg, 13, r0, 3, q2, 4, 6);
     }
-    return_legs(v, p, i1, i2, q2, xg);
+    leg_set(p, PW_TRANSLATE, p->force_axis, 0.0, xg, 13, rg, 3, q2, 4, 6);
+    leg_set(p, PW_ROTATE, i2, -beta, xg, 13, rg, 3, q1, 4, 6);
+    leg_set(p, PW_ROTATE, i1, -alpha, xg, 13, rg, 3, &xg[6], 4, 6);
 }
 
 static void plan_3dof(struct pw_plan *p, const double *x0, const double *xg, const double *delta, double dist)
@@ -328,14 +378,15 @@ int pw_plan(const struct tfr_vehicle *v, uint16_t mask, const double *x0, const 
         double qq = 0.0;
         for (int i = 6; i < 10; i++) qq += x0[i] * x_goal[i];
         if (!(fabs(fabs(qq) - 1.0) <= 1e-9 + 1e-5)) return -TFR_EINVAL; /* numpy.allclose(atol 1e-9) */
-        plan_6dof(v, plan, x0, x_goal, delta, dist);
+        plan_6dof(v, plan, x0, x_goal, delta, dist, NULL, NULL);
     } else {
         plan_3dof(plan, x0, x_goal, delta, dist);
     }
     return 0;
 }
 
-int pw_replan(const struct tfr_vehicle *v, uint16_t mask, const double *x, const double *x_goal, struct pw_plan *plan)
+int pw_replan(const struct tfr_vehicle *v, uint16_t mask, const double *x, const double *x_goal, const double *s_one,
+              struct pw_plan *plan)
 {
     if (v->dof != 6) return pw_plan(v, mask, x, x_goal, plan);
     double xs[TFR_STATE_MAX];
@@ -346,12 +397,13 @@ int pw_replan(const struct tfr_vehicle *v, uint16_t mask, const double *x, const
     double qq = 0.0;
     for (int i = 6; i < 10; i++) qq += x[i] * x_goal[i];
     if (fabs(fabs(qq) - 1.0) <= 1e-9 + 1e-5) return pw_plan(v, mask, x, x_goal, plan);
-    double delta[3], d2 = 0.0;
+    double delta[3], d2 = 0.0, n = sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9]), qs[4];
     for (int i = 0; i < 3; i++) {
         delta[i] = x_goal[i] - x[i];
         d2 += delta[i] * delta[i];
     }
-    plan_6dof(v, plan, x, x_goal, delta, sqrt(d2));
+    for (int i = 0; i < 4; i++) qs[i] = x[6 + i] / n;
+    plan_6dof(v, plan, xs, x_goal, delta, sqrt(d2), qs, s_one);
     return 0;
 }
 
@@ -532,7 +584,7 @@ static int null_step(struct piecewise *pw, double t, const double *x, double *f)
         for (int i = 0; i < nf; i++) xr[nf + i] = 0.0;
         for (int i = 0; i < nt; i++) xr[nx - nt + i] = 0.0;
         struct pw_plan np;
-        if (pw_replan(v, pw->mask, xr, pw->goal, &np) == 0) pw->plan = np;
+        if (pw_replan(v, pw->mask, xr, pw->goal, pw->s_one, &np) == 0) pw->plan = np;
         pw->leg = 0;
         pw->nulling = false;
         memcpy(pw->ref, pw->plan.legs[0].x_ref, sizeof pw->ref);
@@ -595,8 +647,8 @@ static void att_carrot(const struct piecewise *pw, const double *x, double *ref)
 
 /*
  * The brake's velocity aim v_ref [m/s, inertial] (piecewise.py _v_ref): the reference's, except in a return
- * rotation, where along each one-way axis e_u of the goal attitude s_u (e_u . v_ref) = min(s_u (e_u . v), -margin),
- * margin = v_margin while s_u e_u . (r - r_hold) > 0, else 0.
+ * rotation, where along each one-way axis e_u of the goal attitude s_u (e_u . v_ref) = min(s_u (e_u . v), -v_margin)
+ * while s_u e_u . (r - r_hold) > 0, else 0 (beyond the hold point a motion either way is braked).
  */
 static void brake_v_ref(const struct piecewise *pw, const double *x, double *v_ref)
 {
@@ -613,8 +665,8 @@ static void brake_v_ref(const struct piecewise *pw, const double *x, double *v_r
             ev += R[j][u] * x[nf + j];
             ep += R[j][u] * (x[j] - pw->goal[j]);
         }
-        double margin = s * ep > 0.0 ? tfr_gnc.v_margin_m_s : 0.0; /* only on the unbraked side of the hold point */
-        double a = s * ev < -margin ? s * ev : -margin;
+        /* on the unbraked side of the hold point: at least v_margin on the braked side; beyond it: 0 */
+        double a = s * ep > 0.0 ? (s * ev < -tfr_gnc.v_margin_m_s ? s * ev : -tfr_gnc.v_margin_m_s) : 0.0;
         for (int j = 0; j < nf; j++) v_ref[j] = v_ref[j] + R[j][u] * (s * a);
     }
 }
