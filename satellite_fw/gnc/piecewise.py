@@ -534,7 +534,8 @@ class PiecewiseController:
 
     def _null_step(self, t: float, x: np.ndarray) -> np.ndarray | None:
         """Rate nulling before a re-plan: brake every rate and velocity (damping terms only); once the
-        rate is inside the leg tolerance, re-plan from the state at rest (replan) and return None."""
+        rate and the brakable speed are inside the leg tolerances, re-plan from the state at rest (replan)
+        and return None."""
         tol, nf, g, v = self.tol, self._nf, self.pd.g, self.v
         nx = x.size
         # the rate test counts the axes whose braking torque has a pure sign: a rate whose brake needs an
@@ -543,7 +544,15 @@ class PiecewiseController:
         # attitude PD takes it (its angle term asks for more)
         w_b = x[nx - (3 if nf == 3 else 1):]
         pure = np.where(w_b < 0.0, self._t_hi > 0.0, np.where(w_b > 0.0, self._t_lo > 0.0, True))
-        if float(np.degrees(np.linalg.norm(np.where(pure, w_b, 0.0)))) <= tol.rate_deg_s:
+        # likewise the speed test counts the body velocity components the clipped brake below acts on (a
+        # bidirectional axis, a one-way axis on the side its force brakes): the plan starts from rest, and
+        # a velocity left when the rates are nulled carries the body away from the plan's start during its
+        # first rotations (a switch from the MPC at 22 s, 9 mm/s left: 28 cm off before the translation)
+        R = dcm(x[6:10]) if nf == 3 else rot2(x[4]).T
+        vb = R @ x[nf:2 * nf]
+        brakable = ((self._f_hi > 0.0) & (self._f_lo > 0.0)) | (self._s_one * vb < 0.0)
+        if (float(np.degrees(np.linalg.norm(np.where(pure, w_b, 0.0)))) <= tol.rate_deg_s
+                and float(np.linalg.norm(np.where(brakable, vb, 0.0))) <= tol.speed_m_s):
             xr = x.copy()
             xr[nf:2 * nf] = 0.0
             xr[nx - (3 if nf == 3 else 1):] = 0.0

@@ -563,8 +563,9 @@ static void tilt_reference(struct piecewise *pw, int64_t k, const double *x)
 }
 
 /*
- * Rate nulling before a re-plan: brake every rate and velocity (damping terms only); once the rate is
- * inside the leg tolerance, re-plan from the state at rest (pw_replan) and return 1 (f not written).
+ * Rate nulling before a re-plan: brake every rate and velocity (damping terms only); once the rate and the
+ * brakable speed are inside the leg tolerances, re-plan from the state at rest (pw_replan) and return 1
+ * (f not written).
  */
 static int null_step(struct piecewise *pw, double t, const double *x, double *f)
 {
@@ -578,7 +579,16 @@ static int null_step(struct piecewise *pw, double t, const double *x, double *f)
         if (pure) r2 += wb * wb;
     }
     double rt = sqrt(r2) * DEG;
-    if (rt <= tfr_gnc.leg_rate_deg_s) {
+    /* likewise the speed test counts the body velocity components the clipped brake acts on (piecewise.py) */
+    double Rn[3][3], s2 = 0.0;
+    vehicle_body_to_inertial(v, nf == 3 ? &x[6] : &x[4], Rn);
+    for (int i = 0; i < nf; i++) {
+        double vb = 0.0;
+        for (int j = 0; j < nf; j++) vb += Rn[j][i] * x[nf + j];
+        bool brakable = (pw->f_hi[i] > 0.0 && pw->f_lo[i] > 0.0) || pw->s_one[i] * vb < 0.0;
+        if (brakable) s2 += vb * vb;
+    }
+    if (rt <= tfr_gnc.leg_rate_deg_s && sqrt(s2) <= tfr_gnc.leg_speed_m_s) {
         double xr[TFR_STATE_MAX];
         memcpy(xr, x, (size_t)nx * sizeof(double));
         for (int i = 0; i < nf; i++) xr[nf + i] = 0.0;
