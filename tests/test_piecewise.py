@@ -239,3 +239,38 @@ def test_replan_from_another_attitude_returns_as_a_plan_from_rest():
     e_f = dcm(plan.legs[j].x_ref[6:10]).T @ (plan.force_sign * np.eye(3)[plan.force_axis])
     np.testing.assert_allclose(e_f, (goal[0:3] - x[0:3]) / np.linalg.norm(goal[0:3] - x[0:3]), atol=1e-9)
     assert back.axis == 0 and abs(back.angle) > np.radians(1.0) and abs(last.angle) > np.radians(1.0)
+
+
+def test_hold_answers_errors_only_beyond_its_dead_band():
+    """Holding the goal (the last leg, attitude settled), the bidirectional forces answer a position error
+    only beyond hold_deadband_m, by the PD force of the excess (Kp = wn_pos^2 m, pd.py), and a pure torque
+    an attitude error only beyond hold_deadband_pure_deg: the estimate's noise (1.5 mm, 0.2 deg in the
+    hold) fires nothing. Thruster 9 failed, x is a bidirectional body axis and the body torque about y is
+    pure both ways."""
+    from satellite_fw.gnc.piecewise import PiecewiseController
+    from sim_plant.dynamics import qmul
+
+    x0, goal = maneuver(6)
+    mask = V6.mask([9])
+    B = V6.B_thrusters()
+
+    def hold(dx=0.0, dth_deg=0.0):
+        pc = PiecewiseController(V6, mask, x0, goal)
+        pc.i = len(pc.plan.legs) - 1
+        pc.ref = pc.plan.legs[pc.i].x_ref
+        pc.pd.set_reference(pc.ref, resample=True)
+        pc._started = True
+        x = pc.ref.copy()
+        x[0] += dx
+        x[6:10] = qmul(quat_from_axis_angle(np.eye(3)[1], np.radians(dth_deg)), x[6:10])
+        return pc, np.where(mask, 0.0, pc.step(0, 0.0, x))
+
+    for dx, dth in ((0.004, 0.0), (-0.005, 0.0), (0.0, 0.4), (0.0, -0.45)):
+        pc, u = hold(dx, dth)
+        assert pc.hold_deadband_m == 0.006 and pc.hold_deadband_pure_deg == 0.5
+        assert np.all(u == 0.0), (dx, dth, u)
+    pc, u = hold(0.016)
+    g = pc.pd.g
+    assert (B @ u)[0] == pytest.approx(-V6.mass * g.wn_pos ** 2 * (0.016 - 0.006), rel=1e-6)
+    pc, u = hold(0.0, 1.5)
+    assert abs((B @ u)[4]) > 0.0 and np.all(np.abs((B @ u)[[0, 2, 3]]) < 1e-12)

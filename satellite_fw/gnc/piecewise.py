@@ -387,6 +387,7 @@ class PiecewiseController:
                  tol: LegTolerances | None = None, force_fraction: float = 0.8, tilt_max_deg: float = 10.0,
                  gate_deg: float = 1.0, v_bias_m_s: float = 0.0005,
                  hold_offset_m: float = 0.02, hold_deadband_deg: float = 1.0,
+                 hold_deadband_pure_deg: float = 0.5, hold_deadband_m: float = 0.006,
                  v_cruise_m_s: float = 0.04, return_carrot_deg: float = 20.0, v_margin_m_s: float = 0.003):
         if not 0.0 < force_fraction <= 1.0:
             raise ValueError(f"force_fraction must be in (0, 1], got {force_fraction}")
@@ -410,6 +411,7 @@ class PiecewiseController:
         tcaps = np.array([pure_force_capacities(vehicle, mask, nf + i) for i in range(B.shape[0])])
         self._t_hi, self._t_lo = tcaps[:, 0], tcaps[:, 1]  # pure torque capacity per sign [N m]
         self.gate_deg, self.v_bias, self.hold_deadband_deg = gate_deg, v_bias_m_s, hold_deadband_deg
+        self.hold_deadband_pure_deg, self.hold_deadband_m = hold_deadband_pure_deg, hold_deadband_m
         self.v_cruise, self.return_carrot_deg, self.v_margin = v_cruise_m_s, return_carrot_deg, v_margin_m_s
         # one-way force axes (a pure force one way only): s_one = the sign it pushes, 0 elsewhere
         self._s_one = np.where((self._f_hi > 0.0) & (self._f_lo > 0.0), 0.0,
@@ -634,12 +636,22 @@ class PiecewiseController:
         # holding the goal (last leg, attitude settled): a torque of a sign no thruster set gives purely
         # costs a force the hold may not be able to undo (thruster 9 failed: -z torque comes with +y
         # force); answer such torques only above the PD torque of a hold_deadband_deg error, by their
-        # excess, so that the estimate's noise does not add up to a drift
+        # excess, so that the estimate's noise does not add up to a drift. The other torques and the
+        # bidirectional forces likewise above the PD answer to hold_deadband_pure_deg and hold_deadband_m
+        # (about 2.5 and 4 sigma of the hold's estimate noise, 0.2 deg and 1.5 mm): chasing that noise
+        # fired short pulses all through the hold, each misaligned thrust (the truth model's 1 deg) added a
+        # stray force along the one-way axis, and every short firing of a thruster not judged for 10 s drew
+        # an FDI test pulse on a pair (thruster 9 failed, seeds 0 and 19: 51-55 pulses and 3 um/s^2 along
+        # +y in the hold, out of the band before 300 s; with the dead-band 8-25 pulses and 0.5-1 um/s^2)
         if self.i == len(self.plan.legs) - 1 and not turning:
             db = g.wn_att ** 2 * J * np.radians(self.hold_deadband_deg)
+            db_pure = g.wn_att ** 2 * J * np.radians(self.hold_deadband_pure_deg)
             t = w[nf:]
             impure = ((t > 0.0) & (self._t_hi <= 0.0)) | ((t < 0.0) & (self._t_lo <= 0.0))
-            w[nf:] = np.where(impure, np.sign(t) * np.maximum(np.abs(t) - db, 0.0), t)
+            w[nf:] = np.sign(t) * np.maximum(np.abs(t) - np.where(impure, db, db_pure), 0.0)
+            f_db = v.mass * g.wn_pos ** 2 * self.hold_deadband_m
+            fw = w[:nf]
+            w[:nf] = np.where(self.plan.wrench_rows[:nf], np.sign(fw) * np.maximum(np.abs(fw) - f_db, 0.0), fw)
         return self.pd.allocate(w)
 
     def summary_extra(self) -> dict:

@@ -37,6 +37,8 @@ struct gnc_consts {
     double v_bias_m_s;          /**< one-way cross-track velocity aim [m/s] */
     double hold_offset_m;       /**< hold point offset against one-way force axes [m] */
     double hold_deadband_deg;   /**< hold dead-band for impure torque signs [deg] */
+    double hold_deadband_pure_deg; /**< hold dead-band for the other torques [deg] */
+    double hold_deadband_m;     /**< hold dead-band for the bidirectional forces [m of position error] */
     double v_cruise_m_s;        /**< translation carrot speed [m/s] */
     double return_carrot_deg;   /**< return-rotation attitude carrot [deg] */
     double v_margin_m_s;        /**< return rotations: one-way velocity kept on the braked side [m/s] */

@@ -747,13 +747,21 @@ int piecewise_step(struct piecewise *pw, int64_t k, double t, const double *x, d
     for (int i = 0; i < nt; i++)
         if (!pw->tq_pd[i])
             w[nf + i] = -(2 * g->zeta_att * g->wn_att) * v->inertia_kg_m2[i] * (x[r0 + i] - pw->ref[r0 + i]);
-    /* holding the goal: a torque of a sign no thruster set gives purely, only above the dead-band */
-    if (pw->leg == pw->plan.n_legs - 1 && !turning)
+    /* holding the goal: a torque of a sign no thruster set gives purely only above the PD torque of
+     * hold_deadband_deg, the other torques above hold_deadband_pure_deg, the bidirectional forces above the
+     * PD force of hold_deadband_m, each by its excess (piecewise.py: the estimate's noise is not chased) */
+    if (pw->leg == pw->plan.n_legs - 1 && !turning) {
         for (int i = 0; i < nt; i++) {
-            double db = g->wn_att * g->wn_att * v->inertia_kg_m2[i] * (tfr_gnc.hold_deadband_deg / DEG), t = w[nf + i];
+            double t = w[nf + i];
             bool impure = (t > 0.0 && pw->t_hi[i] <= 0.0) || (t < 0.0 && pw->t_lo[i] <= 0.0);
-            if (impure) w[nf + i] = (t > 0.0 ? 1.0 : -1.0) * (fabs(t) - db > 0.0 ? fabs(t) - db : 0.0);
+            double deg = impure ? tfr_gnc.hold_deadband_deg : tfr_gnc.hold_deadband_pure_deg;
+            double db = g->wn_att * g->wn_att * v->inertia_kg_m2[i] * (deg / DEG);
+            w[nf + i] = (t > 0.0 ? 1.0 : -1.0) * (fabs(t) - db > 0.0 ? fabs(t) - db : 0.0);
         }
+        double f_db = v->mass_kg * (g->wn_pos * g->wn_pos) * tfr_gnc.hold_deadband_m;
+        for (int i = 0; i < nf; i++)
+            if (pw->plan.rows[i]) w[i] = (w[i] > 0.0 ? 1.0 : -1.0) * (fabs(w[i]) - f_db > 0.0 ? fabs(w[i]) - f_db : 0.0);
+    }
     return alloc_solve(&pw->alloc, w, f);
 }
 

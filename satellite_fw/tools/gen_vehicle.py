@@ -107,6 +107,8 @@ def main(argv: list[str]) -> int:
            f".tilt_max_deg = {_f(pw['tilt_max_deg'])}, .gate_deg = {_f(pw['gate_deg'])}, "
            f".v_bias_m_s = {_f(pw['v_bias_m_s'])}, .hold_offset_m = {_f(pw['hold_offset_m'])}, "
            f".hold_deadband_deg = {_f(pw['hold_deadband_deg'])}, .v_cruise_m_s = {_f(pw['v_cruise_m_s'])}, "
+           f".hold_deadband_pure_deg = {_f(pw['hold_deadband_pure_deg'])}, "
+           f".hold_deadband_m = {_f(pw['hold_deadband_m'])}, "
            f".return_carrot_deg = {_f(pw['return_carrot_deg'])}, .v_margin_m_s = {_f(pw['v_margin_m_s'])}, "
            f".band_position_m = {_f(band.position_m)}, .band_attitude_deg = {_f(band.attitude_deg)}, "
            f".band_speed_m_s = {_f(band.speed_m_s)}, .band_rate_deg_s = {_f(band.rate_deg_s)}")
