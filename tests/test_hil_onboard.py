@@ -99,9 +99,10 @@ def test_mpc_to_piecewise_switch_keeps_control(tmp_path):
     applies it at period 22 (the ground sends it at its phase 20, the relay forwards it at phase 21)
     and flies it to the end with no safe-mode entry; the firmware never opens thruster 9 on its raw
     command once switched, and the vehicle does not tumble: after the switch its truth rate stays
-    below the FDI's 30 deg/s rotation limit (satellite_fw.gnc.fdi.FDIConfig.rate_limit).
-    Settling (SPEC 5) is not asserted: on this main the planner does not hold the goal after the
-    switch (it drifts through it at ~0.5 mm/s and re-plans; the issue-14 note and README)."""
+    below the FDI's 30 deg/s rotation limit (satellite_fw.gnc.fdi.FDIConfig.rate_limit). And it
+    completes (SPEC 5, on the truth): the planner nulls the rates and the brakable speed, re-plans with
+    the Euler corrections before the translation and returns by two rotations (on 62bd4af it ended
+    0.054 m off; flown to 600 s it still drifts out of the band after ~450 s, the README says so)."""
     from satellite_fw.gnc.fdi import FDIConfig
 
     root = Path(__file__).resolve().parents[1]
@@ -114,3 +115,4 @@ def test_mpc_to_piecewise_switch_keeps_control(tmp_path):
     assert st["safe_entries"] == 0 and st["safe_periods"] == 0
     X = np.load(tmp_path / "fw" / "truth.npz")["X"]
     assert np.linalg.norm(X[22:, 10:13], axis=1).max() < FDIConfig.rate_limit  # the class default [rad/s]
+    assert s["completed"], (s["final_position_error_m"], s["final_attitude_error_deg"])
