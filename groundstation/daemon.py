@@ -247,6 +247,7 @@ class GroundStation:
         prev = getattr(self, "ctrl", None)
         if prev is not None:
             ctrl.warm_start = prev.warm_start
+            ctrl.carry_over(prev)  # a hold in progress goes on (MPCController.carry_over)
         self.cfg, self.x_ref, self.ctrl, self.c = cfg, ctrl.x_ref, ctrl, ctrl.problem.update_factor
         self._mask_used = mask
 

@@ -174,7 +174,9 @@ def run_sim(opts: SimOptions, progress: Callable[[int, int], None] | None = None
         if not opts.announce and np.any(fdi.stuck_off != mask):
             mask, stale = fdi.stuck_off.copy(), True  # the FDI's isolation reaches the controller
         if k >= opts.engage_period and stale:
-            ctrl, stale = CONTROLLERS[opts.controller](v, mask, x_ref, opts), False
+            prev, ctrl, stale = ctrl, CONTROLLERS[opts.controller](v, mask, x_ref, opts), False
+            if prev is not None and hasattr(ctrl, "carry_over"):
+                ctrl.carry_over(prev)  # a mask change in flight (the MPC's hold goes on: carry_over)
         Xe.append(np.asarray(x_est, float).copy())
         if ctrl is None:  # not engaged yet: valves closed
             raw = np.zeros(v.n_thrusters)
@@ -190,7 +192,8 @@ def run_sim(opts: SimOptions, progress: Callable[[int, int], None] | None = None
         masked += bool(np.any(raw[mask] != 0.0))
         on_sat = v.on_times(forces)
         if not opts.announce and opts.fdi_pulses:
-            on_sat = fdi.excite(t_k, on_sat, mask)  # the FDI test pulse when one is pending (satellite_fw.gnc.fdi)
+            # the FDI test pulse when one is pending; none while the estimate is quiet (satellite_fw.gnc.fdi)
+            on_sat = fdi.excite(t_k, on_sat, mask, _velocity(v, x_est))
         res = plant.step(on_sat if wire is None else wire.on_times(k, t_k, on_sat))
         # the on-times the satellite's estimator and FDI use: its own with can_frames (as on board),
         # else the plant's
@@ -237,6 +240,12 @@ def run_sim(opts: SimOptions, progress: Callable[[int, int], None] | None = None
     if callable(extra):
         s.update(extra())
     return SimResult(t, X, np.array(U), x_ref, s, ctrl)
+
+
+def _velocity(v: Vehicle, x: np.ndarray) -> np.ndarray:
+    """The velocity [m/s] of a state (6DOF x[3:6], 3DOF x[2:4])."""
+    nf = 3 if v.dof == 6 else 2
+    return np.asarray(x, float)[nf:2 * nf]
 
 
 def fdi_summary(fdi: FDI, opts: SimOptions, first_cmd: dict) -> dict:

@@ -65,15 +65,16 @@ def lib():
     lib.fdi_update.argtypes = [ctypes.POINTER(CFdi), ctypes.c_double, dp, ctypes.c_uint16, dp, dp, dp, ctypes.c_double,
                                dp]
     lib.fdi_update.restype = ctypes.c_int
-    lib.fdi_excite.argtypes = [ctypes.POINTER(CFdi), ctypes.c_double, dp, ctypes.c_uint16]
+    lib.fdi_excite.argtypes = [ctypes.POINTER(CFdi), ctypes.c_double, dp, ctypes.c_uint16, dp]
     lib.fdi_excite.restype = ctypes.c_int
     assert lib.fdi_sizeof() == ctypes.sizeof(CFdi)
     return lib
 
 
-def _record(**kw) -> tuple[list, dict]:
-    """Run the offline loop with a recording FDI; return its inputs and the summary."""
-    calls = []
+def _record(**kw) -> tuple[list, dict, dict]:
+    """Run the offline loop with a recording FDI; return its update inputs, the summary and the
+    velocity [m/s] each excite call was given, by period start."""
+    calls, vels = [], {}
 
     class Recording(FDI):
         def update(self, t, on_times, mask, omega, att=None, pos_inn=None, pos_S=math.nan, pos_K=None):
@@ -83,12 +84,16 @@ def _record(**kw) -> tuple[list, dict]:
                           None if pos_K is None else np.array(pos_K, float)))
             super().update(t, on_times, mask, omega, att=att, pos_inn=pos_inn, pos_S=pos_S, pos_K=pos_K)
 
+        def excite(self, t, on_times, mask=None, vel=None):
+            vels[t] = None if vel is None else np.array(vel, float)
+            return super().excite(t, on_times, mask, vel)
+
     orig, sim.FDI = sim.FDI, Recording
     try:
         s = sim.run_sim(sim.SimOptions(noise=True, truth_errors=True, announce=False, **kw)).summary
     finally:
         sim.FDI = orig
-    return calls, s
+    return calls, s, vels
 
 
 CASES = {
@@ -99,8 +104,8 @@ CASES = {
                           failure_mode="stuck-on", duration_s=13.0, estimator="kf", seed=4),
     "6dof-on-1-t0-mpc": dict(vehicle="6dof", controller="mpc", failed=(1,), failure_time_s=0.0,  # isolated
                              failure_mode="stuck-on", duration_s=6.0, estimator="kf", seed=0),  # while held
-    "6dof-off-3-mpc": dict(vehicle="6dof", controller="mpc", failed=(3,), failure_time_s=10.0,  # a test pulse
-                           duration_s=60.0, estimator="kf", seed=1),
+    "6dof-off-9-mpc": dict(vehicle="6dof", controller="mpc", failed=(9,), failure_time_s=10.0,  # test pulses,
+                           duration_s=60.0, estimator="kf", seed=0),  # then the quiet hold
     "3dof-off-5": dict(vehicle="3dof", controller="pd-mix", failed=(5,), failure_time_s=5.0, duration_s=40.0),
     "3dof-on-2": dict(vehicle="3dof", controller="pd-mix", failed=(2,), failure_time_s=5.0,
                       failure_mode="stuck-on", duration_s=20.0),
@@ -111,7 +116,7 @@ CASES = {
 @pytest.mark.parametrize("case", list(CASES))
 def test_c_fdi_replays_the_python_verdicts(lib, case):
     kw = CASES[case]
-    calls, summary = _record(**kw)
+    calls, summary, vels = _record(**kw)
     v = load_vehicle(kw["vehicle"])
     py = FDI(v)
     c = CFdi()
@@ -123,7 +128,7 @@ def test_c_fdi_replays_the_python_verdicts(lib, case):
     fresh = 0
     np.testing.assert_array_equal(list(c.partner)[:v.n_thrusters], py.partner)
     np.testing.assert_array_equal(list(c.pulse_s)[:v.n_thrusters], py.pulse_s)
-    pulses = 0
+    pulses = quiet = 0
     for k, (t, on, mask, w, att, inn, S, K) in enumerate(calls):
         py.update(t, on, mask, w, att=att, pos_inn=inn, pos_S=S, pos_K=K)
         if K is not None:  # the C gain is [r, v, d] (d = 0 without the disturbance state)
@@ -144,16 +149,20 @@ def test_c_fdi_replays_the_python_verdicts(lib, case):
         if k + 1 < len(calls) and calls[k + 1][1] is not None:  # the test pulse on the next period's on-times
             nxt = np.zeros(MAXT)
             nxt[:v.n_thrusters] = calls[k + 1][1]
-            want = py.excite(t, nxt[:v.n_thrusters], mask)
-            pulses += lib.fdi_excite(ctypes.byref(c), t, nxt.ctypes.data_as(dp), bits)
+            vel = vels.get(t)
+            quiet += py.want >= 0 and vel is not None and np.linalg.norm(vel) <= py.cfg.quiet_speed \
+                and np.linalg.norm(py.prev[1]) <= py.cfg.quiet_rate
+            want = py.excite(t, nxt[:v.n_thrusters], mask, vel)
+            pulses += lib.fdi_excite(ctypes.byref(c), t, nxt.ctypes.data_as(dp), bits, ptr(vel))
             np.testing.assert_array_equal(nxt[:v.n_thrusters], want)
             assert c.n_pulses == len(py.pulses) and c.last_pulse_t == py.last_pulse_t, t
     assert c.n_iso == len(py.isolations)
     assert pulses == len(py.pulses)
     if case == "6dof-on-1-t0-mpc":
         assert py.held > 0 and py.isolations[0].t > 1.0  # declared while held, on the translation channel
-    if case == "6dof-off-3-mpc":
+    if case == "6dof-off-9-mpc":
         assert summary["fdi"]["pulses"] > 0  # the recorded on-times carry test pulses
+        assert quiet > 0  # ... and pulses the quiet rule withheld (settled from ~38 s of the 60 s)
     assert fresh > len(calls) // 2  # the translation channel had its inputs in most periods
     if kw.get("failed"):  # the isolation path was exercised: the injected thruster, in its mode
         (ev,) = summary["fdi"]["events"]

@@ -90,6 +90,7 @@ class MPCController:
         self._prev: np.ndarray | None = None
         self.records: list[SolveRecord] = []
         self.hold = False
+        self._hold_carried = False  # in a hold begun before a mask change (carry_over)
         self.variant: str | None = None          # set by make_mpc / the daemon (run summaries)
         self.max_iter: int | None = None         # set by make_mpc with an iteration cap (capped_iterations)
         self._h = problem.period
@@ -97,6 +98,13 @@ class MPCController:
         self._dist_problems: tuple | None = None            # (a_d bytes, problem, near problem)
         self._dist_on = False                                # the disturbance has been significant
         single_thread_blas()
+
+    def carry_over(self, prev: MPCController) -> None:
+        """This controller replaces ``prev`` in flight (a new mask): a hold ``prev`` was in goes on,
+        left as soon as the state leaves the entry band (no hysteresis, solve_at), after which the
+        approach re-plans with the mask and the next hold is an ordinary one."""
+        self.hold = bool(prev.hold)
+        self._hold_carried = bool(prev.hold or prev._hold_carried)
 
     def set_disturbance(self, accel, sigma: float) -> None:
         """The estimate of a constant inertial disturbance acceleration a_d [m/s^2] (2 or 3 values)
@@ -208,10 +216,17 @@ class MPCController:
             # near_goal_exit, so estimate noise at the band edge does not toggle the terminal
             # constraint (with all 12 components forced to 0 the MPC re-rotates through the
             # failed axis to null mm errors: measured, issue 13)
-            exit_band = o.near_goal_band if o.near_goal_exit is None else o.near_goal_exit
+            # A hold carried over a mask change (carry_over) is left at the entry band: its
+            # hysteresis assumes an approach planned with the mask, which ends on the side of the goal
+            # the remaining thrusters can brake; a hold that lost a thruster in the band can sit beyond
+            # the band for good where only a rotation removes the error (measured, issue 15: 6 cm,
+            # between the 5 cm band and the 10 cm exit, for 180 s).
+            exit_band = o.near_goal_band if o.near_goal_exit is None or self._hold_carried else o.near_goal_exit
             self.hold = self._inside(x0, o.near_goal_band) or (self.hold and self._inside(x0, exit_band))
             if self.hold:
                 pr = self._near_problem()
+            else:
+                self._hold_carried = False
         else:
             self.hold = False
         ref = self.x_ref

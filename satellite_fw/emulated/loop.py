@@ -323,7 +323,9 @@ class SatelliteLoop:
         on, mode = self._this_period(k, t, x, events)
         on = np.where(self.failed, 0.0, on)
         if mode not in (SatMode.SAFE_FALLBACK, SatMode.SAFE_NULL):
-            on = self.fdi.excite(t, on, self.failed)  # the FDI's test pulse (balanced pair; satellite_fw.gnc.fdi)
+            # the FDI's test pulse (balanced pair; none while quiet: the estimate's speed and rate)
+            nf = 3 if self.v.dof == 6 else 2
+            on = self.fdi.excite(t, on, self.failed, x[nf:2 * nf])
         if mode != self.mode:
             events.append({"type": "mode", "mode": mode.name})
         self.mode = mode

@@ -53,6 +53,13 @@ the valve quantum, at most pulse_max_s; no pulse when either valve lacks room in
 any commanded on-time is at the window (the controller is saturated), above half the rate limit,
 or within pulse_gap periods of the last pulse. Worst case (a failed valve): one unbalanced
 impulse F tau_x (SPHERES: 1.1 ms N, 0.25 deg/s), which the next fix reports.
+No pulse either while the vehicle is quiet: the estimated speed and body rate both inside the SPEC 5
+goal band's speed and rate limits (sim_plant.goal.Tolerances: 5 mm/s, 0.5 deg/s), i.e. settled or
+holding. There a pulse costs more than it tells: each pair's pulse leaves the truth errors' share of
+its impulses behind (~2e-5 m/s, measured), a failed partner one 0.25 deg/s kick against the band's
+0.5 deg/s, and a pulse every few periods walked settled vehicles out of the band (issue 15, session 5:
+24/36 single failures completed with pulses, 33/36 without, 36/36 announced). A thruster the hold
+only needs briefly is judged again when its firings grow (the energy test) or add up (llr_quiet).
 """
 
 from __future__ import annotations
@@ -63,6 +70,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim_plant.dynamics import body_to_inertial
+from sim_plant.goal import Tolerances
 from sim_plant.vehicle import Vehicle
 
 HEALTH = ("nominal", "stuck-off", "stuck-on")
@@ -107,7 +115,9 @@ class FDIConfig:
     with the translation channel alone (and the rate periods still in its window), else the FDI holds.
     Excitation (module doc): judge_d2 : a period's stuck-off signature energy that judges a
     thruster [-]; judge_periods : how long a judgement lasts [periods]; pulse_d2 : the test pulse's
-    target energy [-]; pulse_max_s : its longest on-time [s]; pulse_gap : periods between pulses."""
+    target energy [-]; pulse_max_s : its longest on-time [s]; pulse_gap : periods between pulses;
+    quiet_speed [m/s] / quiet_rate [rad/s] : a vehicle whose estimated speed and rate are both at or
+    below these is not pulsed (fdi_config: the SPEC 5 band's; 0 = only at exact rest)."""
 
     sigma_gyro: float
     n_gyro: int
@@ -124,11 +134,15 @@ class FDIConfig:
     pulse_d2: float = 144.0
     pulse_max_s: float = 0.05
     pulse_gap: int = 2
+    quiet_speed: float = 0.0
+    quiet_rate: float = 0.0
 
 
 def fdi_config(v: Vehicle, **kw) -> FDIConfig:
     """The FDI's tuning from the vehicle's [sensors] and [truth] classes (floors as the estimator)."""
     s, t = v.sensors, v.truth
+    band = Tolerances()
+    kw = {"quiet_speed": band.speed_m_s, "quiet_rate": float(np.radians(band.rate_deg_s)), **kw}
     st = float(np.sqrt(t.thrust_scale_sigma ** 2 + np.radians(t.direction_error_deg) ** 2
                        + t.inertia_scale_sigma ** 2))
     return FDIConfig(sigma_gyro=np.radians(max(s.rate_deg_s, 1e-3)), n_gyro=int(s.gyro_samples_per_period),
@@ -215,10 +229,12 @@ class FDI:
         j0 = min(n - 1, max(0, int(np.ceil(t_last / dt - 1e-9)) - 1))
         return n - j0, dt * (j0 + 1 + n) / 2
 
-    def excite(self, t: float, on_times: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+    def excite(self, t: float, on_times: np.ndarray, mask: np.ndarray | None = None,
+               vel: np.ndarray | None = None) -> np.ndarray:
         """The on-times [s] of the period starting at ``t`` [s sim] with the pending test pulse added
-        (module doc), or unchanged; never on a valve in ``mask`` (known failed). The caller sends
-        what this returns to the valves."""
+        (module doc), or unchanged; never on a valve in ``mask`` (known failed), never while quiet:
+        ``vel`` [m/s] (the estimator's velocity, 3 or 2 values; None: unknown, not quiet) and the last
+        rate both inside quiet_speed / quiet_rate. The caller sends what this returns to the valves."""
         on = np.array(on_times, float)
         i = self.want
         if i < 0 or self.prev is None:
@@ -227,11 +243,13 @@ class FDI:
         p, tau = int(self.partner[i]), float(self.pulse_s[i])
         win = v.window
         known = np.zeros(v.n_thrusters, bool) if mask is None else np.asarray(mask, bool)
+        w = float(np.linalg.norm(self.prev[1]))
+        quiet = vel is not None and float(np.linalg.norm(vel)) <= c.quiet_speed and w <= c.quiet_rate
         ok = (p >= 0 and self.health[i] == "nominal" and self.health[p] == "nominal" and not known[i] and not known[p]
               and t - self.last_pulse_t >= c.pulse_gap * v.period - 1e-9
               and float(np.max(on, initial=0.0)) < win - 1e-12
               and on[i] + tau <= win + 1e-12 and on[p] + tau <= win + 1e-12
-              and float(np.linalg.norm(self.prev[1])) < c.rate_limit / 2)
+              and w < c.rate_limit / 2 and not quiet)
         if ok:
             on[i] += tau
             on[p] += tau

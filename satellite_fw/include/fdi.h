@@ -24,7 +24,8 @@
  *   excitation      a thruster commanded too briefly to judge (energy < judge_d2, none above it
  *                   for judge_periods) or the leader of an ambiguous set gets a test pulse with
  *                   its balanced partner (opposite force and torque) in the next period
- *                   (fdi_excite; bounds in satellite_fw/gnc/fdi.py's module doc).
+ *                   (fdi_excite; bounds in satellite_fw/gnc/fdi.py's module doc); none while the
+ *                   estimated speed and rate are both inside the SPEC 5 band's (quiet).
  * Tuning (W, W_iso, thresholds, noise) is generated from satellite_fw.gnc.fdi.fdi_config (vehicle
  * TOML) into struct tfr_vehicle.fdi. Pure, fixed memory (no heap), O(W_iso^2 n n_axes) per period.
  */
@@ -100,10 +101,11 @@ int fdi_update(struct fdi *f, double t, const double *on_times, uint16_t mask, c
 
 /**
  * The period starting at t [s sim]: adds the pending test pulse to on_times[n_thrusters] [s] in place
- * when its bounds allow (fdi.py FDI.excite), never on a valve in mask (known failed). Returns 1 if a
- * pulse was added, else 0.
+ * when its bounds allow (fdi.py FDI.excite), never on a valve in mask (known failed), never while
+ * quiet: vel[n_axes] [m/s] (the estimator's velocity; NULL: unknown, not quiet) and the last rate at
+ * or below quiet_speed / quiet_rate. Returns 1 if a pulse was added, else 0.
  */
-int fdi_excite(struct fdi *f, double t, double *on_times, uint16_t mask);
+int fdi_excite(struct fdi *f, double t, double *on_times, uint16_t mask, const double *vel);
 
 /** Bits of the thrusters isolated in the given health state (bit i = thruster i+1). */
 uint16_t fdi_bits(const struct fdi *f, enum fdi_health h);

@@ -44,7 +44,7 @@ void fdi_init(struct fdi *f, const struct tfr_vehicle *v)
     f->last_pulse_t = -INFINITY;
 }
 
-int fdi_excite(struct fdi *f, double t, double *on, uint16_t mask)
+int fdi_excite(struct fdi *f, double t, double *on, uint16_t mask, const double *vel)
 {
     const struct tfr_vehicle *v = f->v;
     const struct tfr_fdi_consts *c = &v->fdi;
@@ -55,10 +55,17 @@ int fdi_excite(struct fdi *f, double t, double *on, uint16_t mask)
     for (int j = 0; j < v->n_thrusters; j++)
         if (on[j] > mx) mx = on[j];
     for (int j = 0; j < f->m; j++) nw += f->prev_w[j] * f->prev_w[j];
+    /* quiet (settled or holding): estimated speed and rate inside the band's, fdi.py FDI.excite */
+    bool quiet = false;
+    if (vel != NULL) {
+        double nv = 0.0;
+        for (int j = 0; j < v->n_axes; j++) nv += vel[j] * vel[j];
+        quiet = sqrt(nv) <= c->quiet_speed && sqrt(nw) <= c->quiet_rate;
+    }
     bool ok = p >= 0 && f->health[i] == FDI_NOMINAL && f->health[p] == FDI_NOMINAL && !(mask >> i & 1u) &&
               !(mask >> p & 1u) &&
               t - f->last_pulse_t >= c->pulse_gap * v->period_s - 1e-9 && mx < win - 1e-12 &&
-              on[i] + tau <= win + 1e-12 && on[p] + tau <= win + 1e-12 && sqrt(nw) < c->rate_limit / 2;
+              on[i] + tau <= win + 1e-12 && on[p] + tau <= win + 1e-12 && sqrt(nw) < c->rate_limit / 2 && !quiet;
     if (!ok) return 0;
     on[i] += tau;
     on[p] += tau;

@@ -312,7 +312,8 @@ static void step_telemetry(struct loop *l, const struct loop_in *in, struct loop
         if (l->failed >> i & 1u) out->on_times[i] = 0.0;
     for (int i = v->n_thrusters; i < TFR_MAX_THRUSTERS; i++) out->on_times[i] = 0.0;
     /* the FDI's test pulse (balanced pair; fdi_excite), outside the safe modes */
-    if (mode != SAT_SAFE_FALLBACK && mode != SAT_SAFE_NULL) fdi_excite(&l->fdi, in->t, out->on_times, l->failed);
+    if (mode != SAT_SAFE_FALLBACK && mode != SAT_SAFE_NULL)
+        fdi_excite(&l->fdi, in->t, out->on_times, l->failed, x + v->n_axes); /* quiet: x's velocity */
     if (mode != l->mode) event_add(out, LOOP_EV_MODE, mode, 0, 0, 0, 0);
     l->mode = out->mode = mode;
     memcpy(l->last_on, out->on_times, sizeof l->last_on);
