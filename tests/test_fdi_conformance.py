@@ -51,7 +51,7 @@ class CFdi(ctypes.Structure):
                 ("n_iso", ctypes.c_int), ("held", ctypes.c_uint32), ("e_known", (ctypes.c_double * 3) * 3),
                 ("partner", ctypes.c_int * MAXT), ("pulse_s", ctypes.c_double * MAXT),
                 ("judged", ctypes.c_double * MAXT), ("want", ctypes.c_int), ("last_pulse_t", ctypes.c_double),
-                ("n_pulses", ctypes.c_uint32)]
+                ("n_pulses", ctypes.c_uint32), ("pair_pulse_t", ctypes.c_double * MAXT)]
 
 
 @pytest.fixture(scope="module")
@@ -128,7 +128,7 @@ def test_c_fdi_replays_the_python_verdicts(lib, case):
     fresh = 0
     np.testing.assert_array_equal(list(c.partner)[:v.n_thrusters], py.partner)
     np.testing.assert_array_equal(list(c.pulse_s)[:v.n_thrusters], py.pulse_s)
-    pulses = quiet = 0
+    pulses = quiet_withheld = quiet_fired = 0
     for k, (t, on, mask, w, att, inn, S, K) in enumerate(calls):
         py.update(t, on, mask, w, att=att, pos_inn=inn, pos_S=S, pos_K=K)
         if K is not None:  # the C gain is [r, v, d] (d = 0 without the disturbance state)
@@ -150,19 +150,24 @@ def test_c_fdi_replays_the_python_verdicts(lib, case):
             nxt = np.zeros(MAXT)
             nxt[:v.n_thrusters] = calls[k + 1][1]
             vel = vels.get(t)
-            quiet += py.want >= 0 and vel is not None and np.linalg.norm(vel) <= py.cfg.quiet_speed \
+            is_quiet = vel is not None and np.linalg.norm(vel) <= py.cfg.quiet_speed \
                 and np.linalg.norm(py.prev[1]) <= py.cfg.quiet_rate
+            wanted, n_py = py.want >= 0, len(py.pulses)
             want = py.excite(t, nxt[:v.n_thrusters], mask, vel)
+            quiet_withheld += is_quiet and wanted and len(py.pulses) == n_py
+            quiet_fired += is_quiet and len(py.pulses) > n_py
             pulses += lib.fdi_excite(ctypes.byref(c), t, nxt.ctypes.data_as(dp), bits, ptr(vel))
             np.testing.assert_array_equal(nxt[:v.n_thrusters], want)
             assert c.n_pulses == len(py.pulses) and c.last_pulse_t == py.last_pulse_t, t
+            np.testing.assert_array_equal(list(c.pair_pulse_t)[:v.n_thrusters], py.pair_pulse_t)
     assert c.n_iso == len(py.isolations)
     assert pulses == len(py.pulses)
     if case == "6dof-on-1-t0-mpc":
         assert py.held > 0 and py.isolations[0].t > 1.0  # declared while held, on the translation channel
     if case == "6dof-off-9-mpc":
         assert summary["fdi"]["pulses"] > 0  # the recorded on-times carry test pulses
-        assert quiet > 0  # ... and pulses the quiet rule withheld (settled from ~38 s of the 60 s)
+        # settled from ~38 s of the 60 s: pulses the quiet budget withheld and ones it let through
+        assert quiet_withheld > 0 and quiet_fired > 0
     assert fresh > len(calls) // 2  # the translation channel had its inputs in most periods
     if kw.get("failed"):  # the isolation path was exercised: the injected thruster, in its mode
         (ev,) = summary["fdi"]["events"]

@@ -81,42 +81,67 @@ def test_healthy_pulses_no_false_isolation_and_bounded_rate():
     assert 1 <= len(f.pulses) <= 300 // f.cfg.judge_periods + 1
 
 
-def test_no_pulse_while_quiet_the_band_speed_and_rate():
-    """A vehicle at rest or holding (estimated speed and rate inside the SPEC 5 band's, sim_plant.goal)
-    is not pulsed; the same firings with a speed above the band's are (the rule, not a tuning)."""
+def _pending(f, v, t, w=None):
+    """Period ending at t [s] with thruster 1 fired 1 ms (too brief to judge): a pulse is pending."""
+    w = np.zeros(3) if w is None else w
+    mask = np.zeros(v.n_thrusters, bool)
+    on = np.zeros(v.n_thrusters)
+    on[0] = 0.001
+    f.update(t, on, mask, w)
+    assert f.want == 0
+    return on, mask
+
+
+def test_while_quiet_a_pair_is_pulsed_once_per_quiet_pulse_periods():
+    """Quiet = estimated speed and rate inside the SPEC 5 band's (sim_plant.goal); then a pair gets one
+    pulse per quiet_pulse_periods, in motion one every pulse_gap periods as before (the rule)."""
     from sim_plant.goal import Tolerances
 
     band = Tolerances()
     v = load_vehicle("6dof")
-    f = FDI(v)
-    assert f.cfg.quiet_speed == band.speed_m_s and f.cfg.quiet_rate == pytest.approx(math.radians(band.rate_deg_s))
-    for vel, pulsed in ((np.zeros(3), False), (np.array([0.0, 0.0, 0.9 * band.speed_m_s]), False),
-                        (np.array([0.0, 0.0, 1.1 * band.speed_m_s]), True), (None, True)):
+    cfg = FDI(v).cfg
+    assert cfg.quiet_speed == band.speed_m_s and cfg.quiet_rate == pytest.approx(math.radians(band.rate_deg_s))
+    still, slow = np.zeros(3), np.array([0.0, 0.0, 0.9 * band.speed_m_s])
+    moving = np.array([0.0, 0.0, 1.1 * band.speed_m_s])
+    for vel, second in ((still, False), (slow, False), (moving, True), (None, True)):
         f = FDI(v)
-        mask = np.zeros(v.n_thrusters, bool)
-        f.update(0.0, None, mask, np.zeros(3))
-        on = np.zeros(v.n_thrusters)
-        on[0] = 0.001
-        f.update(1.0, on, mask, np.zeros(3))
-        assert f.want == 0  # briefly fired, never judged: a pulse is pending
+        f.update(0.0, None, np.zeros(v.n_thrusters), np.zeros(3))
+        on, mask = _pending(f, v, 1.0)
         out = f.excite(1.0, on, mask, vel)
-        assert (len(f.pulses) == 1) == pulsed and (out[0] > on[0]) == pulsed and (out[6] > 0) == pulsed
+        assert len(f.pulses) == 1 and out[0] > on[0] and out[6] > 0  # the pair's first pulse: always
+        for k in range(2, 2 + cfg.pulse_gap + 1):
+            on, mask = _pending(f, v, float(k))
+        f.excite(float(k), on, mask, vel)  # past the pulse gap, within quiet_pulse_periods
+        assert (len(f.pulses) == 2) == second
+    # after quiet_pulse_periods the quiet pair is pulsed again
+    f = FDI(v)
+    f.update(0.0, None, np.zeros(v.n_thrusters), np.zeros(3))
+    on, mask = _pending(f, v, 1.0)
+    f.excite(1.0, on, mask, still)
+    t = 1.0 + cfg.quiet_pulse_periods * v.period
+    on, mask = _pending(f, v, t)
+    f.excite(t, on, mask, still)
+    assert len(f.pulses) == 2
     # and the rate: above the band's rate a still vehicle is not quiet
     f = FDI(v)
-    w = np.array([0.0, 0.0, 1.5 * f.cfg.quiet_rate])
-    f.update(0.0, None, mask, w)
-    f.update(1.0, on, mask, w + f.a[0] * 0.001)
-    assert f.want == 0
-    f.excite(1.0, on, mask, np.zeros(3))
-    assert len(f.pulses) == 1
+    w = np.array([0.0, 0.0, 1.5 * cfg.quiet_rate])
+    f.update(0.0, None, np.zeros(v.n_thrusters), w)
+    for k in (1, 4):
+        w = w + f.a[0] * 0.001
+        on, mask = _pending(f, v, float(k), w)
+        f.excite(float(k), on, mask, still)
+    assert len(f.pulses) == 2
 
 
-def test_no_pulse_in_the_settled_hold_of_a_recorded_run():
+QUIET_BUDGET = 60  # periods: the quiet pulse budget of satellite_fw.gnc.fdi's module doc
+
+
+def test_the_settled_hold_of_a_recorded_run_pulses_each_pair_once_a_minute():
     """`tfr-hil sim --controller mpc --failed 1 --failure-time 10 --noise --truth-errors --estimator kf`
-    (seed 0, 60 s): the MPC settles by ~31 s with thruster 1 idle and its failure unseen; before this
-    rule the FDI pulsed a pair every ~2 s in the settled hold (83 pulses in 300 s, the first at 42 s,
-    all inside the band; issue 15). Now none is fired while the truth is inside the SPEC 5 band, and
-    the FDI did want to pulse there (the rule withheld them)."""
+    (seed 0, 100 s): the MPC settles by ~31 s with thruster 1 idle. Before the quiet budget the FDI
+    pulsed a pair every ~2 s in the settled hold (83 pulses in 300 s, the first at 42 s, all inside
+    the band, pairs repeating every ~10 s; issue 15). Now, while the truth is inside the SPEC 5 band,
+    no pair is pulsed twice within quiet_pulse_periods, and the budget did withhold pulses there."""
     import testbed.sim as sim
     from sim_plant.goal import Tolerances, errors
 
@@ -138,14 +163,19 @@ def test_no_pulse_in_the_settled_hold_of_a_recorded_run():
     orig, sim.FDI = sim.FDI, Recording
     try:
         r = sim.run_sim(sim.SimOptions(controller="mpc", failed=(1,), failure_time_s=10.0, noise=True,
-                                       truth_errors=True, estimator="kf", announce=False, duration_s=60.0))
+                                       truth_errors=True, estimator="kf", announce=False, duration_s=100.0))
     finally:
         sim.FDI = orig
     (f,) = made
     inside = [all(e <= lim for e, lim in zip(errors(6, x, r.x_ref), (band.position_m, band.attitude_deg,
                                                                      band.speed_m_s, band.rate_deg_s),
                                              strict=True)) for x in r.X]
-    assert sum(inside) > 20  # the run does settle in the 60 s
-    in_band_pulses = [p for p in f.pulses if inside[int(round(p[0]))]]
-    assert in_band_pulses == []
+    assert sum(inside) > 40  # the run does settle
+    last: dict[frozenset, float] = {}
+    for t, i, p in f.pulses:
+        if inside[int(round(t))]:
+            pair = frozenset((i, p))
+            assert t - last.get(pair, -math.inf) >= QUIET_BUDGET * f.v.period, (t, i, p)
+            last[pair] = t
     assert withheld[0] > 0
+    assert f.cfg.quiet_pulse_periods == QUIET_BUDGET

@@ -53,13 +53,16 @@ the valve quantum, at most pulse_max_s; no pulse when either valve lacks room in
 any commanded on-time is at the window (the controller is saturated), above half the rate limit,
 or within pulse_gap periods of the last pulse. Worst case (a failed valve): one unbalanced
 impulse F tau_x (SPHERES: 1.1 ms N, 0.25 deg/s), which the next fix reports.
-No pulse either while the vehicle is quiet: the estimated speed and body rate both inside the SPEC 5
-goal band's speed and rate limits (sim_plant.goal.Tolerances: 5 mm/s, 0.5 deg/s), i.e. settled or
-holding. There a pulse costs more than it tells: each pair's pulse leaves the truth errors' share of
-its impulses behind (~2e-5 m/s, measured), a failed partner one 0.25 deg/s kick against the band's
-0.5 deg/s, and a pulse every few periods walked settled vehicles out of the band (issue 15, session 5:
-24/36 single failures completed with pulses, 33/36 without, 36/36 announced). A thruster the hold
-only needs briefly is judged again when its firings grow (the energy test) or add up (llr_quiet).
+While the vehicle is quiet (the estimated speed and body rate both inside the SPEC 5 goal band's
+speed and rate limits, sim_plant.goal.Tolerances: 5 mm/s, 0.5 deg/s; settled or holding), a pair is
+pulsed at most once per quiet_pulse_periods (60 periods). There the pulses cost more than in motion:
+each pair's pulse leaves the truth errors' share of its impulses behind (~2e-5 m/s), a failed partner
+one 0.25 deg/s kick against the band's 0.5 deg/s, and a pulse every ~2 periods in the hold walked
+settled vehicles out of the band (issue 15: 25/36 single failures completed with pulses, 36/36
+announced). With no pulse at all while quiet, the failures of thrusters the approach leaves idle (6DOF
+1-6) were found late or never (33/36 completed, and in the detection campaign 48 of 348 observable
+stuck-off runs not isolated within 60 s); one pulse per pair per minute of quiet finds them in the
+hold's first minute and keeps the walk small (36/36 completed; 120 periods gave the same 36/36).
 """
 
 from __future__ import annotations
@@ -117,7 +120,8 @@ class FDIConfig:
     thruster [-]; judge_periods : how long a judgement lasts [periods]; pulse_d2 : the test pulse's
     target energy [-]; pulse_max_s : its longest on-time [s]; pulse_gap : periods between pulses;
     quiet_speed [m/s] / quiet_rate [rad/s] : a vehicle whose estimated speed and rate are both at or
-    below these is not pulsed (fdi_config: the SPEC 5 band's; 0 = only at exact rest)."""
+    below these is quiet (fdi_config: the SPEC 5 band's); quiet_pulse_periods : while quiet, a pair is
+    pulsed at most once per this many periods."""
 
     sigma_gyro: float
     n_gyro: int
@@ -136,6 +140,7 @@ class FDIConfig:
     pulse_gap: int = 2
     quiet_speed: float = 0.0
     quiet_rate: float = 0.0
+    quiet_pulse_periods: int = 60
 
 
 def fdi_config(v: Vehicle, **kw) -> FDIConfig:
@@ -209,6 +214,7 @@ class FDI:
         self.judged = np.full(n, -np.inf)  # last period end [s] a thruster was judged
         self.want = -1  # thruster (0-based) to pulse next, or -1
         self.last_pulse_t = -np.inf
+        self.pair_pulse_t = np.full(n, -np.inf)  # start of the last period its pair was pulsed [s]
         self.pulses: list[tuple[float, int, int]] = []  # (period start [s], thruster, partner), 1-based
 
     @property
@@ -232,9 +238,10 @@ class FDI:
     def excite(self, t: float, on_times: np.ndarray, mask: np.ndarray | None = None,
                vel: np.ndarray | None = None) -> np.ndarray:
         """The on-times [s] of the period starting at ``t`` [s sim] with the pending test pulse added
-        (module doc), or unchanged; never on a valve in ``mask`` (known failed), never while quiet:
-        ``vel`` [m/s] (the estimator's velocity, 3 or 2 values; None: unknown, not quiet) and the last
-        rate both inside quiet_speed / quiet_rate. The caller sends what this returns to the valves."""
+        (module doc), or unchanged; never on a valve in ``mask`` (known failed); while quiet (``vel``
+        [m/s], the estimator's velocity, 3 or 2 values, and the last rate both inside quiet_speed /
+        quiet_rate; ``vel`` None: not quiet) only on a pair not pulsed for quiet_pulse_periods. The
+        caller sends what this returns to the valves."""
         on = np.array(on_times, float)
         i = self.want
         if i < 0 or self.prev is None:
@@ -245,12 +252,14 @@ class FDI:
         known = np.zeros(v.n_thrusters, bool) if mask is None else np.asarray(mask, bool)
         w = float(np.linalg.norm(self.prev[1]))
         quiet = vel is not None and float(np.linalg.norm(vel)) <= c.quiet_speed and w <= c.quiet_rate
+        quiet_ok = not quiet or t - self.pair_pulse_t[i] >= c.quiet_pulse_periods * v.period - 1e-9
         ok = (p >= 0 and self.health[i] == "nominal" and self.health[p] == "nominal" and not known[i] and not known[p]
               and t - self.last_pulse_t >= c.pulse_gap * v.period - 1e-9
               and float(np.max(on, initial=0.0)) < win - 1e-12
               and on[i] + tau <= win + 1e-12 and on[p] + tau <= win + 1e-12
-              and w < c.rate_limit / 2 and not quiet)
+              and w < c.rate_limit / 2 and quiet_ok)
         if ok:
+            self.pair_pulse_t[i] = self.pair_pulse_t[p] = t
             on[i] += tau
             on[p] += tau
             self.last_pulse_t = t

@@ -24,8 +24,9 @@
  *   excitation      a thruster commanded too briefly to judge (energy < judge_d2, none above it
  *                   for judge_periods) or the leader of an ambiguous set gets a test pulse with
  *                   its balanced partner (opposite force and torque) in the next period
- *                   (fdi_excite; bounds in satellite_fw/gnc/fdi.py's module doc); none while the
- *                   estimated speed and rate are both inside the SPEC 5 band's (quiet).
+ *                   (fdi_excite; bounds in satellite_fw/gnc/fdi.py's module doc); while the
+ *                   estimated speed and rate are both inside the SPEC 5 band's (quiet), a pair
+ *                   at most once per quiet_pulse_periods.
  * Tuning (W, W_iso, thresholds, noise) is generated from satellite_fw.gnc.fdi.fdi_config (vehicle
  * TOML) into struct tfr_vehicle.fdi. Pure, fixed memory (no heap), O(W_iso^2 n n_axes) per period.
  */
@@ -84,6 +85,7 @@ struct fdi {
     int want;                         /**< thruster (0-based) to pulse next, -1: none */
     double last_pulse_t;              /**< start of the last pulsed period [s], -INF: none */
     uint32_t n_pulses;                /**< test pulses fired */
+    double pair_pulse_t[TFR_MAX_THRUSTERS]; /**< start of the last period its pair was pulsed [s], -INF */
 };
 
 void fdi_init(struct fdi *f, const struct tfr_vehicle *v);
@@ -101,9 +103,10 @@ int fdi_update(struct fdi *f, double t, const double *on_times, uint16_t mask, c
 
 /**
  * The period starting at t [s sim]: adds the pending test pulse to on_times[n_thrusters] [s] in place
- * when its bounds allow (fdi.py FDI.excite), never on a valve in mask (known failed), never while
- * quiet: vel[n_axes] [m/s] (the estimator's velocity; NULL: unknown, not quiet) and the last rate at
- * or below quiet_speed / quiet_rate. Returns 1 if a pulse was added, else 0.
+ * when its bounds allow (fdi.py FDI.excite), never on a valve in mask (known failed); while quiet
+ * (vel[n_axes] [m/s], the estimator's velocity, and the last rate at or below quiet_speed /
+ * quiet_rate; vel NULL: not quiet) only on a pair not pulsed for quiet_pulse_periods. Returns 1 if a
+ * pulse was added, else 0.
  */
 int fdi_excite(struct fdi *f, double t, double *on_times, uint16_t mask, const double *vel);
 

@@ -34,8 +34,9 @@ struct tfr_fdi_consts {
     double pulse_d2;             /**< test pulse target energy */
     double pulse_max_s;          /**< longest test pulse [s] */
     int pulse_gap;               /**< periods between test pulses */
-    double quiet_speed;          /**< no test pulse at or below this estimated speed [m/s] ... */
-    double quiet_rate;           /**< ... and body rate [rad/s] (the SPEC 5 band's) */
+    double quiet_speed;          /**< a vehicle at or below this estimated speed [m/s] ... */
+    double quiet_rate;           /**< ... and body rate [rad/s] (the SPEC 5 band's) is quiet */
+    int quiet_pulse_periods;     /**< while quiet, a pair is pulsed at most once per this [periods] */
 };
 
 struct tfr_vehicle {

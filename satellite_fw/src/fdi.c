@@ -39,6 +39,7 @@ void fdi_init(struct fdi *f, const struct tfr_vehicle *v)
         double tau = ceil(raw / q - 1e-9) * q;
         f->pulse_s[i] = tau < c->pulse_max_s ? tau : c->pulse_max_s;
         f->judged[i] = -INFINITY;
+        f->pair_pulse_t[i] = -INFINITY;
     }
     f->want = -1;
     f->last_pulse_t = -INFINITY;
@@ -55,18 +56,21 @@ int fdi_excite(struct fdi *f, double t, double *on, uint16_t mask, const double 
     for (int j = 0; j < v->n_thrusters; j++)
         if (on[j] > mx) mx = on[j];
     for (int j = 0; j < f->m; j++) nw += f->prev_w[j] * f->prev_w[j];
-    /* quiet (settled or holding): estimated speed and rate inside the band's, fdi.py FDI.excite */
+    /* quiet (settled or holding): estimated speed and rate inside the band's; then a pair at most
+     * once per quiet_pulse_periods (fdi.py FDI.excite) */
     bool quiet = false;
     if (vel != NULL) {
         double nv = 0.0;
         for (int j = 0; j < v->n_axes; j++) nv += vel[j] * vel[j];
         quiet = sqrt(nv) <= c->quiet_speed && sqrt(nw) <= c->quiet_rate;
     }
+    bool quiet_ok = !quiet || t - f->pair_pulse_t[i] >= c->quiet_pulse_periods * v->period_s - 1e-9;
     bool ok = p >= 0 && f->health[i] == FDI_NOMINAL && f->health[p] == FDI_NOMINAL && !(mask >> i & 1u) &&
               !(mask >> p & 1u) &&
               t - f->last_pulse_t >= c->pulse_gap * v->period_s - 1e-9 && mx < win - 1e-12 &&
-              on[i] + tau <= win + 1e-12 && on[p] + tau <= win + 1e-12 && sqrt(nw) < c->rate_limit / 2 && !quiet;
+              on[i] + tau <= win + 1e-12 && on[p] + tau <= win + 1e-12 && sqrt(nw) < c->rate_limit / 2 && quiet_ok;
     if (!ok) return 0;
+    f->pair_pulse_t[i] = f->pair_pulse_t[p] = t;
     on[i] += tau;
     on[p] += tau;
     f->last_pulse_t = t;

@@ -84,7 +84,8 @@ def vehicle_c(name: str) -> str:
                 .onset_tie_nats = {_f(ONSET_TIE_NATS)}, .judge_d2 = {_f(fc.judge_d2)},
                 .judge_periods = {fc.judge_periods}, .pulse_d2 = {_f(fc.pulse_d2)},
                 .pulse_max_s = {_f(fc.pulse_max_s)}, .pulse_gap = {fc.pulse_gap},
-                .quiet_speed = {_f(fc.quiet_speed)}, .quiet_rate = {_f(fc.quiet_rate)}}},
+                .quiet_speed = {_f(fc.quiet_speed)}, .quiet_rate = {_f(fc.quiet_rate)},
+                .quiet_pulse_periods = {fc.quiet_pulse_periods}}},
         .est_dist0_sigma_m_s2 = {_f(est.dist0_sigma)}, .est_dist_walk = {_f(est.dist_walk)},
         .mix = {{
         {mix_rows}}},
