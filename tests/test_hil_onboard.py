@@ -102,7 +102,7 @@ def test_mpc_to_piecewise_switch_keeps_control(tmp_path):
     below the FDI's 30 deg/s rotation limit (satellite_fw.gnc.fdi.FDIConfig.rate_limit). And it
     completes (SPEC 5, on the truth): the planner nulls the rates and the brakable speed, re-plans with
     the Euler corrections before the translation and returns by two rotations (on 62bd4af it ended
-    0.054 m off; flown to 600 s it still drifts out of the band after ~450 s, the README says so)."""
+    0.054 m off; flown to 600 s it still drifts out of the band after ~500 s, the README says so)."""
     from satellite_fw.gnc.fdi import FDIConfig
 
     root = Path(__file__).resolve().parents[1]
