@@ -51,7 +51,8 @@ class CFdi(ctypes.Structure):
                 ("n_iso", ctypes.c_int), ("held", ctypes.c_uint32), ("e_known", (ctypes.c_double * 3) * 3),
                 ("partner", ctypes.c_int * MAXT), ("pulse_s", ctypes.c_double * MAXT),
                 ("judged", ctypes.c_double * MAXT), ("want", ctypes.c_int), ("last_pulse_t", ctypes.c_double),
-                ("n_pulses", ctypes.c_uint32), ("pair_pulse_t", ctypes.c_double * MAXT)]
+                ("n_pulses", ctypes.c_uint32), ("pair_pulse_t", ctypes.c_double * MAXT),
+                ("n_unfit", ctypes.c_uint32)]
 
 
 @pytest.fixture(scope="module")
@@ -109,6 +110,8 @@ CASES = {
     "3dof-off-5": dict(vehicle="3dof", controller="pd-mix", failed=(5,), failure_time_s=5.0, duration_s=40.0),
     "3dof-on-2": dict(vehicle="3dof", controller="pd-mix", failed=(2,), failure_time_s=5.0,
                       failure_mode="stuck-on", duration_s=20.0),
+    "6dof-off-9+10-mpc": dict(vehicle="6dof", controller="mpc", failed=(9, 10), failure_time_s=10.0,  # a pure-
+                              duration_s=70.0, estimator="kf", seed=1),  # force pair: stuck-on refused for fit
     "6dof-nominal": dict(vehicle="6dof", controller="pd-mix", duration_s=120.0, seed=3),
 }
 
@@ -140,7 +143,7 @@ def test_c_fdi_replays_the_python_verdicts(lib, case):
         assert bool(c.alarm) == py.alarm and c.n_alarms == len(py.alarms) and c.held == py.held, t
         assert (math.isnan(c.D) and math.isnan(py.D)) or c.D == pytest.approx(py.D, rel=1e-9, abs=1e-12), t
         np.testing.assert_allclose(list(c.r_last)[:py.m], py.r_last, rtol=1e-9, atol=1e-15)
-        assert c.want == py.want, t  # the excitation request
+        assert c.want == py.want and c.n_unfit == py.unfit, t  # the excitation request, fit refusals
         np.testing.assert_allclose(np.array(c.e_known)[:py.nax], py.e_known, rtol=1e-9, atol=1e-12)
         if got:
             iso = py.isolations[-1]
@@ -169,7 +172,10 @@ def test_c_fdi_replays_the_python_verdicts(lib, case):
         # settled from ~38 s of the 60 s: pulses the quiet budget withheld and ones it let through
         assert quiet_withheld > 0 and quiet_fired > 0
     assert fresh > len(calls) // 2  # the translation channel had its inputs in most periods
-    if kw.get("failed"):  # the isolation path was exercised: the injected thruster, in its mode
+    if case == "6dof-off-9+10-mpc":  # stuck-on winners refused for their fit, then both found stuck-off
+        assert py.unfit > 0
+        assert sorted((i.thruster, i.mode) for i in py.isolations) == [(9, "stuck-off"), (10, "stuck-off")]
+    elif kw.get("failed"):  # the isolation path was exercised: the injected thruster, in its mode
         (ev,) = summary["fdi"]["events"]
         assert ev["isolated_as"] == kw.get("failure_mode", "stuck-off")
         assert any(i.thruster == kw["failed"][0] for i in py.isolations)

@@ -26,7 +26,16 @@ i, mode, onset o) changes the predicted rate change of periods j >= o by a signa
                                                        m_j = mean time of period j's coast samples)
 log-likelihood over the isolation window L_h = -1/2 sum_j (r_j - s_j)^T S_j^-1 (r_j - s_j);
 "nominal" is s = 0. After an alarm, the best (i, mode) maximised over the onset is declared
-when it beats nominal and every other (thruster, mode) by a log-likelihood ratio lambda.
+when it beats nominal and every other (thruster, mode) by a log-likelihood ratio lambda; a stuck-on
+winner also has to fit by itself: its quadratic -2 L_h (with the log-determinants) at most the
+chi-square quantile chi2_{1-p_fit}(d), d = the window's residual components (m per rate period,
+n_axes per fix). A valve open all period has a large signature known up to its thrust spread, so one
+that does not fit its own window is no stuck-on valve. Two valves of a pure-force pair failed off
+together (6DOF 9 + 10 or 7 + 8, whose torques cancel) fit no single fault, and the stuck-on valve that
+explained them least badly was declared (-2 L = 1947 over d = 48, where true single faults give
+-2 L ~ d: 0.4-44 over 6-48), the first of a chain of four false stuck-on declarations (issue 15).
+Stuck-off winners are not held to it: the first of two such failures cannot fit before the second is
+known, and declaring it is how the second is found (9 at 22 s, then 10 at 25 s).
 Translation (every hypothesis, both modes): the estimator's translation Kalman filter (per inertial
 axis, state [r, v(, d)], transition F, gain K_j of each fix; satellite_fw.gnc.estimator) predicts
 with the commanded impulses, so a fault adds to its state error the impulse the filter did not
@@ -67,6 +76,7 @@ hold's first minute and keeps the walk small (36/36 completed; 120 periods gave 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -102,6 +112,13 @@ def _chi2_isf(p: float, dof: int) -> float:
     return 0.5 * (lo + hi)
 
 
+@functools.cache
+def fit_threshold(p: float, dof: int) -> float:
+    """chi2_{1-p}(dof): the largest -2 log-likelihood a declared hypothesis may have over ``dof``
+    residual components (0 for none; the firmware gets the table from gen_vehicle.py)."""
+    return 0.0 if dof <= 0 else _chi2_isf(p, dof)
+
+
 @dataclass(frozen=True)
 class FDIConfig:
     """W : detection window [periods]. W_iso : isolation window [periods]. p_false : false-alarm
@@ -121,7 +138,8 @@ class FDIConfig:
     target energy [-]; pulse_max_s : its longest on-time [s]; pulse_gap : periods between pulses;
     quiet_speed [m/s] / quiet_rate [rad/s] : a vehicle whose estimated speed and rate are both at or
     below these is quiet (fdi_config: the SPEC 5 band's); quiet_pulse_periods : while quiet, a pair is
-    pulsed at most once per this many periods."""
+    pulsed at most once per this many periods. p_fit : the declared hypothesis's own fit test
+    (module doc: chi-square tail probability of its quadratic)."""
 
     sigma_gyro: float
     n_gyro: int
@@ -141,6 +159,7 @@ class FDIConfig:
     quiet_speed: float = 0.0
     quiet_rate: float = 0.0
     quiet_pulse_periods: int = 60
+    p_fit: float = 1e-9
 
 
 def fdi_config(v: Vehicle, **kw) -> FDIConfig:
@@ -216,6 +235,7 @@ class FDI:
         self.last_pulse_t = -np.inf
         self.pair_pulse_t = np.full(n, -np.inf)  # start of the last period its pair was pulsed [s]
         self.pulses: list[tuple[float, int, int]] = []  # (period start [s], thruster, partner), 1-based
+        self.unfit = 0  # stuck-on winners refused for their own fit (module doc)
 
     @property
     def m(self) -> int:
@@ -436,6 +456,11 @@ class FDI:
             # ambiguous: the leader explains the data but not better than the runner-up: test it
             if flat[0] - L_nom > llr and mode == 0 and self.partner[i] >= 0:
                 self.want = int(i)
+            return False
+        # a stuck-on winner must fit by itself (module doc): -2 L against chi2_{1-p_fit}(components)
+        dof = sum(self.m for b in buf if b["Si"][0, 0] > 0) + self.nax * sum(bool(b["fresh"]) for b in buf)
+        if mode == 1 and -2.0 * float(flat[0]) > fit_threshold(self.cfg.p_fit, dof):
+            self.unfit += 1
             return False
         self.health[i] = HEALTH[1 + mode]
         self.isolations.append(Isolation(int(i) + 1, HEALTH[1 + mode], t, buf[best_o[mode, i]]["t0"], margin))

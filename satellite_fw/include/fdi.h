@@ -13,8 +13,9 @@
  *   isolation       L_h = -1/2 sum_j (r_j - s_j)^T S_j^-1 (r_j - s_j) over the last W_iso periods,
  *                   h = (thruster, stuck-off | stuck-on, onset); the best (thruster, mode) is
  *                   declared when it leads nominal and every other one by llr (alarm) or
- *                   llr_quiet (no alarm) nats. A stuck-on hypothesis's covariance includes its
- *                   own thrust uncertainty (S + s_t^2 s s^T).
+ *                   llr_quiet (no alarm) nats; a stuck-on one only if its own -2 L is within
+ *                   chi2_{1-p_fit} of the window's residual components (fit_threshold). A stuck-on
+ *                   hypothesis's covariance includes its own thrust uncertainty (S + s_t^2 s s^T).
  *   translation     every hypothesis: the impulse the estimator's translation filter did not model,
  *                   dz = -A R d_i [tau (T - tau/2), tau] (stuck-off), A R d_i [T^2/2 - tau (T -
  *                   tau/2), T - tau] (stuck-on), propagated as the filter's state error
@@ -86,6 +87,7 @@ struct fdi {
     double last_pulse_t;              /**< start of the last pulsed period [s], -INF: none */
     uint32_t n_pulses;                /**< test pulses fired */
     double pair_pulse_t[TFR_MAX_THRUSTERS]; /**< start of the last period its pair was pulsed [s], -INF */
+    uint32_t n_unfit;                 /**< stuck-on winners refused for their own fit (fit_threshold) */
 };
 
 void fdi_init(struct fdi *f, const struct tfr_vehicle *v);

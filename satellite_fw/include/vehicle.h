@@ -17,6 +17,7 @@
 #define TFR_MAX_THRUSTERS 12
 #define TFR_MAX_PAIRS 6
 #define TFR_STATE_MAX 13 /**< x[13] on the wire; 6DOF uses 13, 3DOF 6 */
+#define TFR_FDI_FIT_DOF 96 /**< most residual components of an isolation window: 16 periods x (3 + 3) */
 
 /** On-board FDI tuning (satellite_fw.gnc.fdi.fdi_config of the vehicle; fdi.h). */
 struct tfr_fdi_consts {
@@ -37,6 +38,7 @@ struct tfr_fdi_consts {
     double quiet_speed;          /**< a vehicle at or below this estimated speed [m/s] ... */
     double quiet_rate;           /**< ... and body rate [rad/s] (the SPEC 5 band's) is quiet */
     int quiet_pulse_periods;     /**< while quiet, a pair is pulsed at most once per this [periods] */
+    double fit_threshold[TFR_FDI_FIT_DOF + 1]; /**< chi2_{1-p_fit}(d), d = 0..: a declared fault's fit */
 };
 
 struct tfr_vehicle {

@@ -260,6 +260,13 @@ static int isolate(struct fdi *f, double t, double llr)
         if (first - L_nom > llr && ba == 0 && f->partner[bi] >= 0) f->want = bi;
         return 0;
     }
+    /* a stuck-on winner must fit by itself (fdi.py): -2 L against chi2_{1-p_fit}(residual components) */
+    int dof = 0;
+    for (int k = 0; k < K; k++) dof += (b[k].Si[0][0] > 0 ? m : 0) + (b[k].fresh ? v->n_axes : 0);
+    if (ba == 1 && -2.0 * first > v->fdi.fit_threshold[dof]) {
+        f->n_unfit++;
+        return 0;
+    }
     translation_onset(f, b, K, best_o[ba][bi], Qt[0], e); /* the winner's filter error joins e_known */
     for (int ax = 0; ax < v->n_axes; ax++)
         for (int j = 0; j < 3; j++) f->e_known[ax][j] = f->e_known[ax][j] + e[ba][bi][ax][j];

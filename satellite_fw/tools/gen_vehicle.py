@@ -24,7 +24,7 @@ sys.path.insert(0, str(ROOT))
 
 from satellite_fw.gnc.allocation import PINV_RCOND, MixingAllocator  # noqa: E402
 from satellite_fw.gnc.estimator import estimator_config  # noqa: E402
-from satellite_fw.gnc.fdi import FDI, ONSET_TIE_NATS  # noqa: E402
+from satellite_fw.gnc.fdi import FDI, ONSET_TIE_NATS, fit_threshold  # noqa: E402
 from satellite_fw.gnc.pd import PDGains  # noqa: E402
 from satellite_fw.gnc.piecewise import LegTolerances, PiecewiseController  # noqa: E402
 from satellite_fw.gnc.registry import tuned_weights  # noqa: E402
@@ -33,6 +33,7 @@ from sim_plant.vehicle import VEHICLE_FILES, load_vehicle  # noqa: E402
 
 MAX_THRUSTERS = 12
 FDI_MAX_BUF = 16  # include/fdi.h
+FDI_FIT_DOF = 96  # include/vehicle.h TFR_FDI_FIT_DOF: FDI_MAX_BUF x (3 rate + 3 translation components)
 
 
 def _f(x: float) -> str:
@@ -58,6 +59,7 @@ def vehicle_c(name: str) -> str:
     fc = fdi.cfg
     if max(fc.W, fc.W_iso) > FDI_MAX_BUF:
         raise SystemExit(f"gen_vehicle: FDI windows {fc.W}, {fc.W_iso} exceed FDI_MAX_BUF = {FDI_MAX_BUF}")
+    fit = ", ".join(_f(fit_threshold(fc.p_fit, d)) for d in range(FDI_FIT_DOF + 1))
     pos = ", ".join(str(p) for p, _ in v.pairs)
     neg = ", ".join(str(q) for _, q in v.pairs)
     return f"""    {{ /* {v.source.relative_to(ROOT)} */
@@ -85,7 +87,8 @@ def vehicle_c(name: str) -> str:
                 .judge_periods = {fc.judge_periods}, .pulse_d2 = {_f(fc.pulse_d2)},
                 .pulse_max_s = {_f(fc.pulse_max_s)}, .pulse_gap = {fc.pulse_gap},
                 .quiet_speed = {_f(fc.quiet_speed)}, .quiet_rate = {_f(fc.quiet_rate)},
-                .quiet_pulse_periods = {fc.quiet_pulse_periods}}},
+                .quiet_pulse_periods = {fc.quiet_pulse_periods},
+                .fit_threshold = {{{fit}}}}},
         .est_dist0_sigma_m_s2 = {_f(est.dist0_sigma)}, .est_dist_walk = {_f(est.dist_walk)},
         .mix = {{
         {mix_rows}}},
