@@ -64,14 +64,14 @@ or within pulse_gap periods of the last pulse. Worst case (a failed valve): one 
 impulse F tau_x (SPHERES: 1.1 ms N, 0.25 deg/s), which the next fix reports.
 While the vehicle is quiet (the estimated speed and body rate both inside the SPEC 5 goal band's
 speed and rate limits, sim_plant.goal.Tolerances: 5 mm/s, 0.5 deg/s; settled or holding), a pair is
-pulsed at most once per quiet_pulse_periods (60 periods). There the pulses cost more than in motion:
-each pair's pulse leaves the truth errors' share of its impulses behind (~2e-5 m/s), a failed partner
-one 0.25 deg/s kick against the band's 0.5 deg/s, and a pulse every ~2 periods in the hold walked
-settled vehicles out of the band (issue 15: 25/36 single failures completed with pulses, 36/36
-announced). With no pulse at all while quiet, the failures of thrusters the approach leaves idle (6DOF
-1-6) were found late or never (33/36 completed, and in the detection campaign 48 of 348 observable
-stuck-off runs not isolated within 60 s); one pulse per pair per minute of quiet finds them in the
-hold's first minute and keeps the walk small (36/36 completed; 120 periods gave the same 36/36).
+pulsed at most once per quiet_pulse_periods (60 periods; pulses in motion do not count). There the
+pulses cost more than in motion: each pair's pulse leaves the truth errors' share of its impulses
+behind (~2e-5 m/s), a failed partner one 0.25 deg/s kick against the band's 0.5 deg/s, and a pulse
+every ~2 periods in the hold walked settled vehicles out of the band (issue 15: 25/36 single failures
+completed with pulses, 36/36 announced). With no pulse at all while quiet, the failures of thrusters
+the approach leaves idle (6DOF 1-6) were found late or never (33/36 completed; in the detection
+campaign 48 of 348 observable stuck-off runs not isolated within 60 s). One pulse per pair per minute
+of quiet finds them at the start of the hold and keeps the walk small.
 """
 
 from __future__ import annotations
@@ -233,7 +233,7 @@ class FDI:
         self.judged = np.full(n, -np.inf)  # last period end [s] a thruster was judged
         self.want = -1  # thruster (0-based) to pulse next, or -1
         self.last_pulse_t = -np.inf
-        self.pair_pulse_t = np.full(n, -np.inf)  # start of the last period its pair was pulsed [s]
+        self.pair_pulse_t = np.full(n, -np.inf)  # start of the last period its pair was pulsed quiet [s]
         self.pulses: list[tuple[float, int, int]] = []  # (period start [s], thruster, partner), 1-based
         self.unfit = 0  # stuck-on winners refused for their own fit (module doc)
 
@@ -279,7 +279,8 @@ class FDI:
               and on[i] + tau <= win + 1e-12 and on[p] + tau <= win + 1e-12
               and w < c.rate_limit / 2 and quiet_ok)
         if ok:
-            self.pair_pulse_t[i] = self.pair_pulse_t[p] = t
+            if quiet:  # the quiet budget counts the pulses fired while quiet
+                self.pair_pulse_t[i] = self.pair_pulse_t[p] = t
             on[i] += tau
             on[p] += tau
             self.last_pulse_t = t

@@ -86,7 +86,7 @@ struct fdi {
     int want;                         /**< thruster (0-based) to pulse next, -1: none */
     double last_pulse_t;              /**< start of the last pulsed period [s], -INF: none */
     uint32_t n_pulses;                /**< test pulses fired */
-    double pair_pulse_t[TFR_MAX_THRUSTERS]; /**< start of the last period its pair was pulsed [s], -INF */
+    double pair_pulse_t[TFR_MAX_THRUSTERS]; /**< last period start its pair was pulsed quiet [s], -INF */
     uint32_t n_unfit;                 /**< stuck-on winners refused for their own fit (fit_threshold) */
 };
 

@@ -70,7 +70,7 @@ int fdi_excite(struct fdi *f, double t, double *on, uint16_t mask, const double 
               t - f->last_pulse_t >= c->pulse_gap * v->period_s - 1e-9 && mx < win - 1e-12 &&
               on[i] + tau <= win + 1e-12 && on[p] + tau <= win + 1e-12 && sqrt(nw) < c->rate_limit / 2 && quiet_ok;
     if (!ok) return 0;
-    f->pair_pulse_t[i] = f->pair_pulse_t[p] = t;
+    if (quiet) f->pair_pulse_t[i] = f->pair_pulse_t[p] = t; /* the quiet budget counts quiet pulses */
     on[i] += tau;
     on[p] += tau;
     f->last_pulse_t = t;
