@@ -52,7 +52,7 @@ class CFdi(ctypes.Structure):
                 ("partner", ctypes.c_int * MAXT), ("pulse_s", ctypes.c_double * MAXT),
                 ("judged", ctypes.c_double * MAXT), ("want", ctypes.c_int), ("last_pulse_t", ctypes.c_double),
                 ("n_pulses", ctypes.c_uint32), ("pair_pulse_t", ctypes.c_double * MAXT),
-                ("n_unfit", ctypes.c_uint32)]
+                ("n_unfit", ctypes.c_uint32), ("want_lead", ctypes.c_bool)]
 
 
 @pytest.fixture(scope="module")
@@ -143,7 +143,8 @@ def test_c_fdi_replays_the_python_verdicts(lib, case):
         assert bool(c.alarm) == py.alarm and c.n_alarms == len(py.alarms) and c.held == py.held, t
         assert (math.isnan(c.D) and math.isnan(py.D)) or c.D == pytest.approx(py.D, rel=1e-9, abs=1e-12), t
         np.testing.assert_allclose(list(c.r_last)[:py.m], py.r_last, rtol=1e-9, atol=1e-15)
-        assert c.want == py.want and c.n_unfit == py.unfit, t  # the excitation request, fit refusals
+        # the excitation request (and whether it is an ambiguous leader's), the fit refusals
+        assert c.want == py.want and bool(c.want_lead) == py.want_lead and c.n_unfit == py.unfit, t
         np.testing.assert_allclose(np.array(c.e_known)[:py.nax], py.e_known, rtol=1e-9, atol=1e-12)
         if got:
             iso = py.isolations[-1]

@@ -64,7 +64,8 @@ or within pulse_gap periods of the last pulse. Worst case (a failed valve): one 
 impulse F tau_x (SPHERES: 1.1 ms N, 0.25 deg/s), which the next fix reports.
 While the vehicle is quiet (the estimated speed and body rate both inside the SPEC 5 goal band's
 speed and rate limits, sim_plant.goal.Tolerances: 5 mm/s, 0.5 deg/s; settled or holding), a pair is
-pulsed at most once per quiet_pulse_periods (60 periods; pulses in motion do not count). There the
+pulsed at most once per quiet_pulse_periods (60 periods; pulses in motion do not count, nor the
+follow-up pulse of an ambiguous leader, whose stuck-off already beats nominal). There the
 pulses cost more than in motion: each pair's pulse leaves the truth errors' share of its impulses
 behind (~2e-5 m/s), a failed partner one 0.25 deg/s kick against the band's 0.5 deg/s, and a pulse
 every ~2 periods in the hold walked settled vehicles out of the band (issue 15: 25/36 single failures
@@ -232,6 +233,7 @@ class FDI:
         self.pulse_s = np.minimum(np.ceil(raw / q - 1e-9) * q, c.pulse_max_s)
         self.judged = np.full(n, -np.inf)  # last period end [s] a thruster was judged
         self.want = -1  # thruster (0-based) to pulse next, or -1
+        self.want_lead = False  # ... asked for as the leader of an ambiguous hypothesis set
         self.last_pulse_t = -np.inf
         self.pair_pulse_t = np.full(n, -np.inf)  # start of the last period its pair was pulsed quiet [s]
         self.pulses: list[tuple[float, int, int]] = []  # (period start [s], thruster, partner), 1-based
@@ -272,7 +274,8 @@ class FDI:
         known = np.zeros(v.n_thrusters, bool) if mask is None else np.asarray(mask, bool)
         w = float(np.linalg.norm(self.prev[1]))
         quiet = vel is not None and float(np.linalg.norm(vel)) <= c.quiet_speed and w <= c.quiet_rate
-        quiet_ok = not quiet or t - self.pair_pulse_t[i] >= c.quiet_pulse_periods * v.period - 1e-9
+        # the budget is for judging brief firings; a pair the likelihood already points at is tested
+        quiet_ok = not quiet or self.want_lead or t - self.pair_pulse_t[i] >= c.quiet_pulse_periods * v.period - 1e-9
         ok = (p >= 0 and self.health[i] == "nominal" and self.health[p] == "nominal" and not known[i] and not known[p]
               and t - self.last_pulse_t >= c.pulse_gap * v.period - 1e-9
               and float(np.max(on, initial=0.0)) < win - 1e-12
@@ -369,7 +372,7 @@ class FDI:
                          "fresh": fresh, "nu": nu, "Sr": float(pos_S) if fresh else 1.0, "K": Kg, "dz": dz})
         self.buf = self.buf[-max(c.W, c.W_iso):]
         if held:
-            self.want = -1
+            self.want, self.want_lead = -1, False
             if self.alarm:
                 self._isolate(t, c.llr)
             elif self._isolate(t, c.llr_quiet):
@@ -382,6 +385,7 @@ class FDI:
         cand = ((self.health == "nominal") & (np.asarray(on_times, float) > 0) & (energy < c.judge_d2)
                 & (t - self.judged > c.judge_periods * T - 1e-9) & (self.partner >= 0))
         self.want = int(np.argmin(np.where(cand, self.judged, np.inf))) if np.any(cand) else -1
+        self.want_lead = False
         was, self.alarm = self.alarm, D > self.threshold
         if self.alarm and not was:
             self.alarms.append(t)
@@ -456,7 +460,7 @@ class FDI:
         if margin <= llr:
             # ambiguous: the leader explains the data but not better than the runner-up: test it
             if flat[0] - L_nom > llr and mode == 0 and self.partner[i] >= 0:
-                self.want = int(i)
+                self.want, self.want_lead = int(i), True
             return False
         # a stuck-on winner must fit by itself (module doc): -2 L against chi2_{1-p_fit}(components)
         dof = sum(self.m for b in buf if b["Si"][0, 0] > 0) + self.nax * sum(bool(b["fresh"]) for b in buf)

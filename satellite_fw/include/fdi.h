@@ -88,6 +88,7 @@ struct fdi {
     uint32_t n_pulses;                /**< test pulses fired */
     double pair_pulse_t[TFR_MAX_THRUSTERS]; /**< last period start its pair was pulsed quiet [s], -INF */
     uint32_t n_unfit;                 /**< stuck-on winners refused for their own fit (fit_threshold) */
+    bool want_lead;                   /**< want is the leader of an ambiguous set (quiet budget exempt) */
 };
 
 void fdi_init(struct fdi *f, const struct tfr_vehicle *v);

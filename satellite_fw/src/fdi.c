@@ -64,7 +64,8 @@ int fdi_excite(struct fdi *f, double t, double *on, uint16_t mask, const double 
         for (int j = 0; j < v->n_axes; j++) nv += vel[j] * vel[j];
         quiet = sqrt(nv) <= c->quiet_speed && sqrt(nw) <= c->quiet_rate;
     }
-    bool quiet_ok = !quiet || t - f->pair_pulse_t[i] >= c->quiet_pulse_periods * v->period_s - 1e-9;
+    /* the budget is for judging brief firings; a pair the likelihood already points at is tested */
+    bool quiet_ok = !quiet || f->want_lead || t - f->pair_pulse_t[i] >= c->quiet_pulse_periods * v->period_s - 1e-9;
     bool ok = p >= 0 && f->health[i] == FDI_NOMINAL && f->health[p] == FDI_NOMINAL && !(mask >> i & 1u) &&
               !(mask >> p & 1u) &&
               t - f->last_pulse_t >= c->pulse_gap * v->period_s - 1e-9 && mx < win - 1e-12 &&
@@ -257,7 +258,10 @@ static int isolate(struct fdi *f, double t, double llr)
     double margin = first - (L_nom > second ? L_nom : second);
     if (!(margin > llr)) {
         /* ambiguous: the leader explains the data but not better than the runner-up: test it */
-        if (first - L_nom > llr && ba == 0 && f->partner[bi] >= 0) f->want = bi;
+        if (first - L_nom > llr && ba == 0 && f->partner[bi] >= 0) {
+            f->want = bi;
+            f->want_lead = true;
+        }
         return 0;
     }
     /* a stuck-on winner must fit by itself (fdi.py): -2 L against chi2_{1-p_fit}(residual components) */
@@ -445,6 +449,7 @@ int fdi_update(struct fdi *f, double t, const double *on_times, uint16_t mask, c
     f->buf[f->n_buf++] = p;
     if (held) {
         f->want = -1;
+        f->want_lead = false;
         if (f->alarm) return isolate(f, t, c->llr);
         int got = isolate(f, t, c->llr_quiet);
         if (got) {
@@ -459,6 +464,7 @@ int fdi_update(struct fdi *f, double t, const double *on_times, uint16_t mask, c
     f->D = D;
     /* excitation bookkeeping: this period's stuck-off signature energy g_i^T Si g_i per thruster */
     f->want = -1;
+    f->want_lead = false;
     double best = INFINITY;
     for (int i = 0; i < n; i++) {
         double en = quad(m, g[i], p.Si);
