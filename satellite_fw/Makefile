@@ -1,7 +1,7 @@
 # C firmware of the satellite (tfr_fw) and its cmocka host tests.
 #
 #   make            build/tfr_fw        (needs protocol/generated: runs `python -m protocol.codegen` if missing)
-#   make test       build and run the cmocka unit tests (libcmocka-dev)
+#   make test       build everything `make` builds, then build and run the cmocka unit tests (libcmocka-dev)
 #   make test CFLAGS="-O1 -g -fsanitize=address,undefined"   the same under ASan/UBSan
 #   make fuzz       libFuzzer targets build/fuzz/fuzz_* (clang, ASan + UBSan; Debian clang, libfuzzer-14-dev)
 #   make fuzz-run   run each target FUZZ_TIME seconds (default 20) on its seed corpus (fuzz/corpus/); a crash fails
@@ -78,7 +78,7 @@ $(BUILD)/tests/%: tests/%.c tests/fakes.h $(CORE_O)
 	@mkdir -p $(BUILD)/tests
 	$(CC) $(CFLAGS) $< $(CORE_O) -o $@ $(LDLIBS) -lcmocka
 
-test: $(TEST_BIN)
+test: all $(TEST_BIN)
 	@set -e; for t in $(TEST_BIN); do echo "== $$t"; ./$$t; done
 
 clean:
