@@ -105,7 +105,11 @@ def test_killing_a_local_pool_worker_retries_only_its_run(tmp_path):
     assert (res.ran, res.errors, res.retried, res.duplicates) == (16, 0, 1, 0)
     assert seen["ex"].replaced == 1 and len(recs) == 16
     assert {record_key(r) for r in recs} == {sp.key for sp in specs}
-    assert not any(r["worker"].endswith(f":{seen['pid']}") for r in recs[1:])
+    # The killed process delivers nothing after its death. It may have sent one result just before
+    # the kill that the pool had not read yet (it was still listed busy): that run was done and is
+    # recorded once; the run it held next is the retried one. So at most one record after the first
+    # is its own (the CI dry run on 9bb5aa2 hit exactly that race with the stricter "none").
+    assert sum(r["worker"].endswith(f":{seen['pid']}") for r in recs[1:]) <= 1
 
 
 def test_dask_local_cluster_through_the_cli(tmp_path, capsys):
@@ -117,3 +121,37 @@ def test_dask_local_cluster_through_the_cli(tmp_path, capsys):
     assert main([*argv, "--jobs", "1", "--out", str(tmp_path / "one")]) == 0
     capsys.readouterr()
     assert _outcomes(tmp_path / "dl") == _outcomes(tmp_path / "one")
+
+
+class _DiesOnSend:
+    """A worker's pipe whose process is killed as the next run is sent to it (the worker died
+    after its last result and before the pool noticed): the send raises BrokenPipeError."""
+
+    def __init__(self, conn, pid):
+        self._conn, self._pid = conn, pid
+
+    def send(self, obj):
+        os.kill(self._pid, signal.SIGKILL)
+        raise BrokenPipeError(32, "Broken pipe")
+
+    def __getattr__(self, name):
+        return getattr(self._conn, name)
+
+
+def test_a_run_sent_to_a_worker_that_just_died_is_lost_not_an_error():
+    """The run handed to a dead worker ends as WorkerLost (the runner re-submits it), not as that
+    run's error; the worker is replaced and the next run goes through (before the fix the
+    BrokenPipeError was the run's own exception, recorded as an error)."""
+    from testbed.campaign.executors import LocalPool
+
+    pool = LocalPool(1)
+    try:
+        assert pool.submit(abs, -3).result(timeout=30) == 3
+        w = pool._pool[0]
+        w.conn = _DiesOnSend(w.conn, w.proc.pid)
+        exc = pool.submit(abs, -4).exception(timeout=30)
+        assert pool.lost(exc), repr(exc)
+        assert pool.replaced == 1
+        assert pool.submit(abs, -5).result(timeout=30) == 5
+    finally:
+        pool.shutdown()

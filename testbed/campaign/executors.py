@@ -137,6 +137,10 @@ class LocalPool(Executor):
                     w.future = f
                     try:
                         w.conn.send((fn, args))
+                    except (BrokenPipeError, ConnectionResetError):
+                        # the worker died since its last result: the run stays its future, and
+                        # _service fails it as WorkerLost when the sentinel fires (retried, not an error)
+                        pass
                     except Exception as e:  # noqa: BLE001 (unpicklable arguments: that run's error)
                         w.future = None
                         f.set_exception(e)
