@@ -16,7 +16,7 @@ import pytest
 from scipy.optimize import linprog
 
 from satellite_fw.gnc.estimator import Estimator
-from sim_plant.goal import Tolerances
+from sim_plant.goal import Tolerances, errors
 from sim_plant.maneuvers import maneuver
 from sim_plant.plant import Plant, PlantConfig
 from sim_plant.vehicle import load_vehicle
@@ -104,6 +104,22 @@ def test_3dof_mpc_with_truth_errors_completes_on_the_filters_estimate(failed, se
     a = _slope_accel(Plant(v, maneuver(3)[0], PlantConfig(seed=seed, truth_errors=True)))
     d = res.controller.disturbance
     assert np.linalg.norm(d - a) <= 0.2 * np.linalg.norm(a), (d, a)
+
+
+def test_3dof_thr5_with_the_thesis_sin_error_holds_the_goal_position_after_a_flip():
+    """Thesis sect. 6.2.2 (Fig. 6-13, hardware, thruster 5 here): the MPC with the thesis's attitude
+    error sin(theta_ref - theta) "is able to reach the desired position by executing an angular flip".
+    sin() is also zero at theta_ref + 180 deg, where thruster 5's loss is harmless against the slope
+    (the LP above): over the last 30 s of 300 the position, speed and rate are inside the SPEC-5 band
+    and the attitude is within the band of 180 deg, so by SPEC 5 (attitude about theta_ref) it is not
+    completed. Seeds 0..19 all end so (README, realism section)."""
+    res = _mpc3(failed=(5,), seed=3, attitude_error="sin")
+    tol = Tolerances()
+    E = np.array([errors(3, x, res.x_ref) for x in res.X])[res.t >= res.t[-1] - 30.0]
+    assert not res.summary["completed"], res.summary
+    assert np.all(E[:, 0] <= tol.position_m) and np.all(E[:, 2] <= tol.speed_m_s), E[:, [0, 2]].max(axis=0)
+    assert np.all(E[:, 3] <= tol.rate_deg_s), E[:, 3].max()
+    assert np.all(np.abs(180.0 - E[:, 1]) <= tol.attitude_deg), E[:, 1].min()
 
 
 def test_3dof_thr5_truth_errors_without_prediction_fails():
