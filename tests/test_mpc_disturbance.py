@@ -108,12 +108,14 @@ def test_3dof_mpc_with_truth_errors_completes_on_the_filters_estimate(failed, se
 
 def test_3dof_thr5_with_the_thesis_sin_error_holds_the_goal_position_after_a_flip():
     """Thesis sect. 6.2.2 (Fig. 6-13, hardware, thruster 5 here): the MPC with the thesis's attitude
-    error sin(theta_ref - theta) "is able to reach the desired position by executing an angular flip".
+    error sin(theta_ref - theta) "is able to reach the desired position by executing an angular flip"
+    (here with the failure known from the start, SimOptions.announce: through the FDI the re-plan
+    begins near theta = 0 and does not flip).
     sin() is also zero at theta_ref + 180 deg, where thruster 5's loss is harmless against the slope
     (the LP above): over the last 30 s of 300 the position, speed and rate are inside the SPEC-5 band
     and the attitude is within the band of 180 deg, so by SPEC 5 (attitude about theta_ref) it is not
     completed. Seeds 0..19 all end so (README, realism section)."""
-    res = _mpc3(failed=(5,), seed=3, attitude_error="sin")
+    res = _mpc3(failed=(5,), seed=3, attitude_error="sin", announce=True)
     tol = Tolerances()
     E = np.array([errors(3, x, res.x_ref) for x in res.X])[res.t >= res.t[-1] - 30.0]
     assert not res.summary["completed"], res.summary
