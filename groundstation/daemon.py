@@ -221,7 +221,7 @@ class GroundStation:
         if np.array_equal(self.mask, self._mask_used) and np.array_equal(on, self.stuck_on):
             return False
         self.stuck_on = on
-        self._build()
+        self._build(warm=False)
         return True
 
     def _make(self, cfg: DaemonConfig, x_ref: np.ndarray, mask: np.ndarray) -> MPCController:
@@ -237,16 +237,19 @@ class GroundStation:
         ctrl.variant = cfg.mpc_variant
         return ctrl
 
-    def _build(self, cfg: DaemonConfig | None = None, x_ref: np.ndarray | None = None) -> None:
+    def _build(self, cfg: DaemonConfig | None = None, x_ref: np.ndarray | None = None, warm: bool = True) -> None:
         """Build and check the controller first, then swap it in with its settings (a refused
-        command leaves the daemon as it was)."""
+        command leaves the daemon as it was). warm: the new controller is warm-started from the old
+        one's last solution; not on a mask change (a plan for the old mask is a poor start: the
+        offline loop's measurement in MPCController.take_over)."""
         cfg = self.cfg if cfg is None else cfg
         x_ref = self.x_ref if x_ref is None else np.asarray(x_ref, float)
         mask = self.mask.copy()
         ctrl = self._make(cfg, x_ref, mask)
         prev = getattr(self, "ctrl", None)
         if prev is not None:
-            ctrl.warm_start = prev.warm_start
+            if warm:
+                ctrl.warm_start = prev.warm_start
             ctrl.carry_over(prev)  # a hold in progress goes on (MPCController.carry_over)
         self.cfg, self.x_ref, self.ctrl, self.c = cfg, ctrl.x_ref, ctrl, ctrl.problem.update_factor
         self._mask_used = mask
@@ -291,7 +294,7 @@ class GroundStation:
         v, T = self.v, self.v.period
         self.sat_mask = np.array([(req.failure_mask >> i) & 1 for i in range(v.n_thrusters)], bool)
         if not np.array_equal(self.mask, self._mask_used):
-            self._build()
+            self._build(warm=False)
         ctrl = self.ctrl
         committed = {req.k + i: v.thrusters_to_pairs(np.asarray(on) / T * v.peak_thrust)
                      for i, on in enumerate(req.on_time_s)}

@@ -177,6 +177,8 @@ def run_sim(opts: SimOptions, progress: Callable[[int, int], None] | None = None
             prev, ctrl, stale = ctrl, CONTROLLERS[opts.controller](v, mask, x_ref, opts), False
             if prev is not None and hasattr(ctrl, "carry_over"):
                 ctrl.carry_over(prev)  # a mask change in flight (the MPC's hold goes on: carry_over)
+            if prev is not None and hasattr(ctrl, "take_over"):
+                ctrl.take_over(prev, k)  # the re-plan as on board: committed periods kept, solve at once
         Xe.append(np.asarray(x_est, float).copy())
         if ctrl is None:  # not engaged yet: valves closed
             raw = np.zeros(v.n_thrusters)

@@ -91,6 +91,7 @@ class MPCController:
         self.records: list[SolveRecord] = []
         self.hold = False
         self._hold_carried = False  # in a hold begun before a mask change (carry_over)
+        self._phase = 0  # solves at periods k with (k - _phase) % c == 0 (re-phased by take_over)
         self.variant: str | None = None          # set by make_mpc / the daemon (run summaries)
         self.max_iter: int | None = None         # set by make_mpc with an iteration cap (capped_iterations)
         self._h = problem.period
@@ -105,6 +106,23 @@ class MPCController:
         approach re-plans with the mask and the next hold is an ordinary one."""
         self.hold = bool(prev.hold)
         self._hold_carried = bool(prev.hold or prev._hold_carried)
+
+    def take_over(self, prev: MPCController, k: int) -> None:
+        """The offline loop's in-flight re-plan at period k (a new mask), as the satellite has it
+        (satellite_fw.emulated.loop ``_health_step``): the periods k..k+c-1 keep ``prev``'s schedule
+        with the valves the new mask excludes closed (the request's committed on-times, from the
+        satellite's buffer with its failed mask applied), this controller solves at k (the request
+        sent at once) and every c periods from there on. No warm start from ``prev``: its plan is one
+        for the old mask (measured, issue 13: thr 9 isolated at 13 s, noise and truth errors, delay 4,
+        seeds 20..29, FDI: warm-started 64 s median, cold 45 s). Without it (before), the new
+        controller had nothing scheduled until the solve at the next multiple of c plus the delay:
+        the vehicle coasted for 7 periods at 61 mm/s (13..19 s) toward the goal."""
+        v, c = self.problem.vehicle, self.problem.update_factor
+        for kk in range(k, k + c):
+            u = prev._schedule.get(kk)
+            if u is not None:
+                self._schedule[kk] = v.thrusters_to_pairs(np.where(self.mask, 0.0, v.pairs_to_thrusters(u)))
+        self._phase = k % c
 
     def set_disturbance(self, accel, sigma: float) -> None:
         """The estimate of a constant inertial disturbance acceleration a_d [m/s^2] (2 or 3 values)
@@ -284,7 +302,7 @@ class MPCController:
 
     def step(self, k: int, t: float, x: np.ndarray) -> np.ndarray:
         """Per-thruster average forces over period k [N] (x: state at the start of k)."""
-        if k % self.problem.update_factor == 0:
+        if (k - self._phase) % self.problem.update_factor == 0:
             self.solve_at(k, x)
         u = self._schedule.get(k, np.zeros(self.problem.n_controls))
         return self.problem.vehicle.pairs_to_thrusters(u)
