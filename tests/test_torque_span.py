@@ -52,3 +52,21 @@ def test_triples_that_lose_one_contain_such_a_pair():
     pairs = set(_lost(2))
     assert len(lost) == 60                        # 6 disjoint pairs x 10 third thrusters
     assert all(any(p in pairs for p in itertools.combinations(c, 2)) for c in lost)
+
+
+def test_over_symmetry_classes_the_lost_torque_sets_match_the_thesis_mpc_figures():
+    """Over the symmetry classes the thesis counts (testbed.coverage.failure_classes), the sets that
+    lose a torque direction are exactly one of the 7 double classes, leaving 6/7 = 85.7 %, the
+    thesis's MPC doubles figure (Table 6.3), and 5 of the 21 triple classes, leaving 16/21 = 76.2 %
+    against the thesis's 15/21 = 71.4 %. The classes are whole: a class either loses one or not."""
+    from testbed.coverage import failure_classes
+
+    v = load_vehicle("6dof")
+    for size, n_classes, n_lost, thesis in [(2, 7, 1, 6), (3, 21, 5, 15)]:
+        lost = set(_lost(size))
+        classes = failure_classes(v, size)
+        hit = [sum(tuple(sorted(c)) in lost for c in cl) for cl in classes]
+        assert len(classes) == n_classes
+        assert all(h in (0, len(cl)) for h, cl in zip(hit, classes, strict=True))
+        assert sum(h > 0 for h in hit) == n_lost
+        assert n_classes - n_lost >= thesis
