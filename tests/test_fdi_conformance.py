@@ -52,7 +52,8 @@ class CFdi(ctypes.Structure):
                 ("partner", ctypes.c_int * MAXT), ("pulse_s", ctypes.c_double * MAXT),
                 ("judged", ctypes.c_double * MAXT), ("want", ctypes.c_int), ("last_pulse_t", ctypes.c_double),
                 ("n_pulses", ctypes.c_uint32), ("pair_pulse_t", ctypes.c_double * MAXT),
-                ("n_unfit", ctypes.c_uint32), ("want_lead", ctypes.c_bool)]
+                ("n_unfit", ctypes.c_uint32), ("want_lead", ctypes.c_bool), ("want_idle", ctypes.c_bool),
+                ("alone_done", ctypes.c_bool * MAXT)]
 
 
 @pytest.fixture(scope="module")
@@ -111,7 +112,13 @@ CASES = {
     "3dof-on-2": dict(vehicle="3dof", controller="pd-mix", failed=(2,), failure_time_s=5.0,
                       failure_mode="stuck-on", duration_s=20.0),
     "6dof-off-9+10-mpc": dict(vehicle="6dof", controller="mpc", failed=(9, 10), failure_time_s=10.0,  # a pure-
-                              duration_s=70.0, estimator="kf", seed=1),  # force pair: stuck-on refused for fit
+                              duration_s=95.0, estimator="kf", seed=0),  # force pair: stuck-on refused for fit
+                              # (with the idle tests: 2 refusals, 9 at 59 s, 10 at 89 s; seed 1 now finds
+                              # both at 27-29 s without a refusal)
+    "6dof-off-4+10-mpc": dict(vehicle="6dof", controller="mpc", failed=(4, 10), failure_time_s=10.0,  # idle
+                              duration_s=40.0, estimator="kf", seed=2),  # tests; 4 tested alone (10 failed)
+    "6dof-off-2+9-mpc": dict(vehicle="6dof", controller="mpc", failed=(2, 9), failure_time_s=10.0,  # healthy
+                             duration_s=40.0, estimator="kf", seed=1),  # 3 tested alone once (9 failed)
     "6dof-nominal": dict(vehicle="6dof", controller="pd-mix", duration_s=120.0, seed=3),
 }
 
@@ -145,6 +152,7 @@ def test_c_fdi_replays_the_python_verdicts(lib, case):
         np.testing.assert_allclose(list(c.r_last)[:py.m], py.r_last, rtol=1e-9, atol=1e-15)
         # the excitation request (and whether it is an ambiguous leader's), the fit refusals
         assert c.want == py.want and bool(c.want_lead) == py.want_lead and c.n_unfit == py.unfit, t
+        assert bool(c.want_idle) == py.want_idle, t
         np.testing.assert_allclose(np.array(c.e_known)[:py.nax], py.e_known, rtol=1e-9, atol=1e-12)
         if got:
             iso = py.isolations[-1]
@@ -164,6 +172,8 @@ def test_c_fdi_replays_the_python_verdicts(lib, case):
             np.testing.assert_array_equal(nxt[:v.n_thrusters], want)
             assert c.n_pulses == len(py.pulses) and c.last_pulse_t == py.last_pulse_t, t
             np.testing.assert_array_equal(list(c.pair_pulse_t)[:v.n_thrusters], py.pair_pulse_t)
+            np.testing.assert_array_equal(list(c.judged)[:v.n_thrusters], py.judged)
+            np.testing.assert_array_equal(list(c.alone_done)[:v.n_thrusters], py.alone_done)
     assert c.n_iso == len(py.isolations)
     assert pulses == len(py.pulses)
     if case == "6dof-on-1-t0-mpc":
@@ -173,7 +183,13 @@ def test_c_fdi_replays_the_python_verdicts(lib, case):
         # settled from ~38 s of the 60 s: pulses the quiet budget withheld and ones it let through
         assert quiet_withheld > 0 and quiet_fired > 0
     assert fresh > len(calls) // 2  # the translation channel had its inputs in most periods
-    if case == "6dof-off-9+10-mpc":  # stuck-on winners refused for their fit, then both found stuck-off
+    if case == "6dof-off-4+10-mpc":  # idle tests in motion, 4 alone once its partner 10 is isolated
+        assert any(p == 0 for _, _, p in py.pulses) and any(p > 0 and i != 10 for _, i, p in py.pulses)
+        assert sorted((i.thruster, i.mode) for i in py.isolations) == [(4, "stuck-off"), (10, "stuck-off")]
+    elif case == "6dof-off-2+9-mpc":  # 3's partner 9 known failed: 3 tested alone, once, and healthy
+        assert [i for _, i, p in py.pulses if p == 0] == [3] and py.alone_done[2]
+        assert sorted((i.thruster, i.mode) for i in py.isolations) == [(2, "stuck-off"), (9, "stuck-off")]
+    elif case == "6dof-off-9+10-mpc":  # stuck-on winners refused for their fit, then both found stuck-off
         assert py.unfit > 0
         assert sorted((i.thruster, i.mode) for i in py.isolations) == [(9, "stuck-off"), (10, "stuck-off")]
     elif kw.get("failed"):  # the isolation path was exercised: the injected thruster, in its mode

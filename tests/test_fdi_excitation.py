@@ -34,24 +34,32 @@ def test_every_thruster_has_a_balanced_partner_and_a_bounded_pulse(name):
     assert np.allclose(np.round(f.pulse_s / v.on_time_quantum) * v.on_time_quantum, f.pulse_s)
 
 
-def _fly(failed: int | None, excite: bool, periods: int, seed: int = 0, tid: int = 1):
-    """Thruster ``tid`` commanded 1 ms every period from t = 0; the true rate changes by the
-    impulses of the working valves; the estimator's rate is the coast mean (noise sigma_g / sqrt n)."""
+def _fly(failed: int | tuple | None, excite: bool, periods: int, seed: int = 0, tid: int | None = 1,
+         known: tuple = (), vel=None, isolated: tuple = ()):
+    """Thruster ``tid`` commanded 1 ms every period from t = 0 (None: no thruster commanded); the true
+    rate changes by the impulses of the working valves; the estimator's rate is the coast mean (noise
+    sigma_g / sqrt n). ``known``: thrusters in the known-failed mask (also failed in truth); ``vel``:
+    the estimated velocity given to excite (None: not quiet); ``isolated``: declared stuck-off at the
+    start (as the FDI's own earlier isolation)."""
     v = load_vehicle("6dof")
     f = FDI(v)
+    for tf in isolated:
+        f.health[tf - 1] = "stuck-off"
     rng = np.random.default_rng(seed)
     s = f.cfg.sigma_gyro / math.sqrt(f.cfg.n_gyro)
     w = np.zeros(3)
-    mask = np.zeros(v.n_thrusters, bool)
+    mask = v.mask(list(known))
     f.update(0.0, None, mask, w + rng.normal(0, s, 3))
     for k in range(periods):
         on = np.zeros(v.n_thrusters)
-        on[tid - 1] = 0.001
+        if tid is not None:
+            on[tid - 1] = 0.001
         if excite:
-            on = f.excite(float(k), on, mask)
-        works = np.ones(v.n_thrusters, bool)
-        if failed is not None:
-            works[failed - 1] = False
+            on = f.excite(float(k), on, mask, vel)
+        on = np.where(mask, 0.0, on)
+        works = ~mask
+        for tf in (() if failed is None else np.atleast_1d(failed)):
+            works[int(tf) - 1] = False
         w = w + (f.a * (on * works)[:, None]).sum(axis=0)
         f.update(float(k + 1), on, mask, w + rng.normal(0, s, 3))
     return f
@@ -78,7 +86,68 @@ def test_the_test_pulse_isolates_the_stuck_off_valve(seed):
 def test_healthy_pulses_no_false_isolation_and_bounded_rate():
     f = _fly(None, excite=True, periods=300, seed=7)
     assert f.isolations == []
-    assert 1 <= len(f.pulses) <= 300 // f.cfg.judge_periods + 1
+    # per pair: the brief firing's pulse at most once per judge_periods, an idle pair's at most once
+    # per idle_periods (both rules mark the pulsed valves tested)
+    per_pair = {}
+    for _, i, p in f.pulses:
+        per_pair[frozenset((i, p))] = per_pair.get(frozenset((i, p)), 0) + 1
+    assert per_pair.get(frozenset((1, 7)), 0) >= 1
+    assert max(per_pair.values()) <= 300 // min(f.cfg.judge_periods, f.cfg.idle_periods) + 1
+
+
+@pytest.mark.parametrize("seed", range(3))
+@pytest.mark.parametrize("failed", [3, 5, 12])
+def test_an_idle_stuck_off_valve_is_found_in_motion(failed, seed):
+    """No thruster commanded at all (the approach's idle valves): in motion the idle test pulses each
+    pair within 6 pulse gaps, and the failed valve is isolated stuck-off in the period after its pulse
+    (before the idle test: never pulsed, never found)."""
+    f = _fly(failed, excite=True, periods=20, seed=seed, tid=None)
+    assert [(i.thruster, i.mode) for i in f.isolations] == [(failed, "stuck-off")]
+    first = min(t for t, i, p in f.pulses if failed in (i, p))
+    assert f.isolations[0].t <= first + 2.0
+    t_iso = f.isolations[0].t
+    assert all(p > 0 for t, _, p in f.pulses if t < t_iso)  # balanced pairs while all are healthy
+    # afterwards the failed valve's partner is tested alone, never the failed valve itself
+    assert all(failed not in (i, p) for t, i, p in f.pulses if t >= t_iso)
+
+
+@pytest.mark.parametrize("speed_x", [0.0, 1.0, 1.9])
+def test_no_idle_test_while_quiet_or_nearly(speed_x):
+    """The same flight but quiet or nearly (estimated speed within twice the band's 5 mm/s, rate 0):
+    no idle pulse, so an arriving or settled vehicle is not kicked (the quiet rule's budget is for
+    brief firings only)."""
+    f = _fly(3, excite=True, periods=40, seed=0, tid=None, vel=np.array([speed_x * 0.005, 0.0, 0.0]))
+    assert f.pulses == [] and f.isolations == []
+
+
+def test_idle_tests_beyond_twice_the_quiet_speed():
+    f = _fly(3, excite=True, periods=20, seed=0, tid=None, vel=np.array([0.011, 0.0, 0.0]))
+    assert [(i.thruster, i.mode) for i in f.isolations] == [(3, "stuck-off")]
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_an_idle_valve_whose_partner_is_known_failed_is_tested_alone(seed):
+    """6DOF 1 and 7 are partners; with 7 isolated no firing of 1 nets zero force and torque, so 1 is
+    pulsed alone (partner 0 in the record) and its stuck-off found (before: never pulsed)."""
+    f = _fly(1, excite=True, periods=20, seed=seed, tid=None, known=(7,), isolated=(7,))
+    assert [(i.thruster, i.mode) for i in f.isolations] == [(1, "stuck-off")]
+    assert (1, 0) in [(i, p) for _, i, p in f.pulses]
+    assert all(7 not in (i, p) for _, i, p in f.pulses)  # never on the known-failed valve
+
+
+def test_a_partner_only_told_in_the_mask_gets_no_alone_test():
+    """7 in the told mask (announced), not isolated by the FDI: 1 is not tested alone."""
+    f = _fly(None, excite=True, periods=30, seed=0, tid=None, known=(7,))
+    assert all(1 not in (i, p) and p != 0 for _, i, p in f.pulses) and len(f.pulses) > 5
+
+
+def test_a_healthy_valve_whose_partner_is_known_failed_is_tested_alone_once():
+    """A healthy 1 pulsed alone adds +x force and +y torque that, with 7 failed, only a rotation takes
+    back: one such test, then 1 is left to its commanded firings (the other pairs go on)."""
+    f = _fly(7, excite=True, periods=60, seed=0, tid=None, known=(7,), isolated=(7,))
+    assert f.isolations == []
+    assert [(i, p) for _, i, p in f.pulses if i == 1 or p == 1] == [(1, 0)]
+    assert len(f.pulses) > 5  # the idle pairs are still tested
 
 
 def _pending(f, v, t, w=None):

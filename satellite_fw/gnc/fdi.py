@@ -73,6 +73,24 @@ completed with pulses, 36/36 announced). With no pulse at all while quiet, the f
 the approach leaves idle (6DOF 1-6) were found late or never (33/36 completed; in the detection
 campaign 48 of 348 observable stuck-off runs not isolated within 60 s). One pulse per pair per minute
 of quiet finds them at the start of the hold and keeps the walk small.
+Idle test (only clearly in motion: not with the estimated speed and rate both within twice the
+quiet limits, where the vehicle arrives or settles): a thruster the controller did not command in
+the last period and that has not been judged (or idle-tested) for idle_periods gets a pulse on it and its partner, the
+longest-untested first, when no brief firing waits. Found in the hold, a failure's test pulse
+leaves the partner's impulse in the one direction the remaining valves cannot brake without rotating
+(thr 3 failed: no pure +y force; measured, issue 15: -0.8 mm/s that the hold carried from 1.7 to
+5 cm); announced in the hold, without a kick, the same failures complete as if announced at 10 s
+(thr 1, 3, 5, 6 at 50 s, seeds 0-2: 12/12 at 31-32 s). Found in motion, the
+approach re-plans with it. In motion the commanded firings' impulse spread (s_t^2 g g^T) swamps
+the quiet pulse (a 50 ms pulse in the approach: 21 mrad/s residual, D = 39 against 61), so the idle
+pulse is sized for the coming period: the shortest on-time from pulse_s up whose stuck-off energy
+under that period's commanded on-times reaches idle_d2 = 80 (an isolation margin of ~40 nats; a
+balanced pair's own spread caps it at 1 / (2 s_t^2) = 94), else pulse_max_s. (Sized for judge_d2 =
+40, the isolation needs 20 nats without an alarm and often missed: 6DOF 1 + 7 found 1 at 55 and 94 s
+in two of three seeds, against 19-22 s.)
+A thruster whose partner the FDI has isolated is tested alone, once: then no
+firing of it nets zero (6DOF 1 with 7 failed: every combination adds +x force or +y torque), and
+its failure was never found; a healthy one's pulse is a kick the others take back only by rotating.
 """
 
 from __future__ import annotations
@@ -140,7 +158,9 @@ class FDIConfig:
     quiet_speed [m/s] / quiet_rate [rad/s] : a vehicle whose estimated speed and rate are both at or
     below these is quiet (fdi_config: the SPEC 5 band's); quiet_pulse_periods : while quiet, a pair is
     pulsed at most once per this many periods. p_fit : the declared hypothesis's own fit test
-    (module doc: chi-square tail probability of its quadratic)."""
+    (module doc: chi-square tail probability of its quadratic). idle_periods : in motion, a thruster
+    neither commanded in the last period nor judged for this many periods gets an idle test pulse
+    (module doc; 0: none); idle_d2 : the energy the idle test pulse is sized for [-]."""
 
     sigma_gyro: float
     n_gyro: int
@@ -161,6 +181,8 @@ class FDIConfig:
     quiet_rate: float = 0.0
     quiet_pulse_periods: int = 60
     p_fit: float = 1e-9
+    idle_periods: int = 10
+    idle_d2: float = 80.0
 
 
 def fdi_config(v: Vehicle, **kw) -> FDIConfig:
@@ -234,6 +256,8 @@ class FDI:
         self.judged = np.full(n, -np.inf)  # last period end [s] a thruster was judged
         self.want = -1  # thruster (0-based) to pulse next, or -1
         self.want_lead = False  # ... asked for as the leader of an ambiguous hypothesis set
+        self.want_idle = False  # ... asked for as an idle thruster (not while quiet)
+        self.alone_done = np.zeros(n, bool)  # tested alone once (its partner known failed)
         self.last_pulse_t = -np.inf
         self.pair_pulse_t = np.full(n, -np.inf)  # start of the last period its pair was pulsed quiet [s]
         self.pulses: list[tuple[float, int, int]] = []  # (period start [s], thruster, partner), 1-based
@@ -269,27 +293,67 @@ class FDI:
         if i < 0 or self.prev is None:
             return on
         c, v = self.cfg, self.v
+        idle = self.want_idle
         p, tau = int(self.partner[i]), float(self.pulse_s[i])
         win = v.window
         known = np.zeros(v.n_thrusters, bool) if mask is None else np.asarray(mask, bool)
         w = float(np.linalg.norm(self.prev[1]))
         quiet = vel is not None and float(np.linalg.norm(vel)) <= c.quiet_speed and w <= c.quiet_rate
+        # idle tests only clearly in motion: not within twice the quiet limits (arriving, settling)
+        near = vel is not None and float(np.linalg.norm(vel)) <= 2 * c.quiet_speed and w <= 2 * c.quiet_rate
         # the budget is for judging brief firings; a pair the likelihood already points at is tested
-        quiet_ok = not quiet or self.want_lead or t - self.pair_pulse_t[i] >= c.quiet_pulse_periods * v.period - 1e-9
-        ok = (p >= 0 and self.health[i] == "nominal" and self.health[p] == "nominal" and not known[i] and not known[p]
+        # (idle tests only clearly in motion)
+        quiet_ok = (not near) if idle else (
+            not quiet or self.want_lead or t - self.pair_pulse_t[i] >= c.quiet_pulse_periods * v.period - 1e-9)
+        # an idle thruster whose partner the FDI isolated is tested alone (no balanced pair is left;
+        # a partner only in the told mask, e.g. announced: no test, as for a brief firing's pulse)
+        alone = idle and p >= 0 and self.health[p] != "nominal" and not bool(known[i])
+        if idle and p >= 0:
+            tau = self._idle_tau(i, p, on, known, alone)
+        ok = (p >= 0 and tau > 0 and self.health[i] == "nominal" and not known[i]
+              and (alone or (self.health[p] == "nominal" and not known[p]))
               and t - self.last_pulse_t >= c.pulse_gap * v.period - 1e-9
               and float(np.max(on, initial=0.0)) < win - 1e-12
-              and on[i] + tau <= win + 1e-12 and on[p] + tau <= win + 1e-12
+              and on[i] + tau <= win + 1e-12 and (alone or on[p] + tau <= win + 1e-12)
               and w < c.rate_limit / 2 and quiet_ok)
         if ok:
             if quiet:  # the quiet budget counts the pulses fired while quiet
                 self.pair_pulse_t[i] = self.pair_pulse_t[p] = t
             on[i] += tau
-            on[p] += tau
+            if not alone:
+                on[p] += tau
             self.last_pulse_t = t
-            self.pulses.append((t, i + 1, p + 1))
+            self.pulses.append((t, i + 1, 0 if alone else p + 1))
+            if idle:  # tested: the next idle test of these valves after idle_periods
+                self.judged[i] = t
+                if not alone:
+                    self.judged[p] = t
+            self.alone_done[i] |= alone
             self.want = -1
         return on
+
+    def _idle_tau(self, i: int, p: int, on: np.ndarray, known: np.ndarray, alone: bool) -> float:
+        """The idle test's on-time [s]: the shortest pulse_s[i] + j q (q: the valve quantum) whose
+        stuck-off signature in the coming period has energy g_i^T S^-1 g_i >= idle_d2, with g = a (the
+        on-times with the pulse) and S the update's s_g^2 (1/n_k + 1/n_{k+1}) I + s_t^2 g^T g (the
+        gyroscopic terms left out); pulse_max_s if none up to it does."""
+        c, v = self.cfg, self.v
+        q, base = v.on_time_quantum, float(self.pulse_s[i])
+        j = 0
+        while base + j * q <= c.pulse_max_s + 1e-12:
+            tau = base + j * q
+            o = on.copy()
+            o[i] += tau
+            if not alone:
+                o[p] += tau
+            n_c, _ = self._coast(o, known)
+            o[self.stuck_off] = 0.0
+            g = self.a * o[:, None]
+            S = c.sigma_gyro ** 2 * (1 / n_c + 1 / self.prev[2]) * np.eye(self.m) + c.impulse_sigma ** 2 * (g.T @ g)
+            if float(g[i] @ np.linalg.inv(S) @ g[i]) >= c.idle_d2:
+                return tau
+            j += 1
+        return c.pulse_max_s
 
     def update(self, t: float, on_times: np.ndarray | None, mask: np.ndarray, omega: np.ndarray,
                att=None, pos_inn=None, pos_S: float = math.nan, pos_K=None) -> None:
@@ -372,7 +436,7 @@ class FDI:
                          "fresh": fresh, "nu": nu, "Sr": float(pos_S) if fresh else 1.0, "K": Kg, "dz": dz})
         self.buf = self.buf[-max(c.W, c.W_iso):]
         if held:
-            self.want, self.want_lead = -1, False
+            self.want, self.want_lead, self.want_idle = -1, False, False
             if self.alarm:
                 self._isolate(t, c.llr)
             elif self._isolate(t, c.llr_quiet):
@@ -385,7 +449,21 @@ class FDI:
         cand = ((self.health == "nominal") & (np.asarray(on_times, float) > 0) & (energy < c.judge_d2)
                 & (t - self.judged > c.judge_periods * T - 1e-9) & (self.partner >= 0))
         self.want = int(np.argmin(np.where(cand, self.judged, np.inf))) if np.any(cand) else -1
-        self.want_lead = False
+        self.want_lead = self.want_idle = False
+        if self.want < 0 and c.idle_periods > 0:
+            # idle test (module doc): the longest-untested idle thruster, if no brief firing waits
+            # a valve whose partner is known failed only once: its healthy pulse is a kick the others
+            # cannot take back without rotating; none for a valve in the told mask or with its partner
+            # only there
+            pk = self.partner >= 0
+            p_failed, p_told = np.zeros(n, bool), np.zeros(n, bool)
+            p_failed[pk] = self.health[self.partner[pk]] != "nominal"
+            p_told[pk] = np.asarray(mask, bool)[self.partner[pk]]
+            idle = (pk & (self.health == "nominal") & (np.asarray(on_times, float) <= 0)
+                    & (t - self.judged > c.idle_periods * T - 1e-9) & ~(p_failed & self.alone_done)
+                    & ~(p_told & ~p_failed) & ~np.asarray(mask, bool))
+            if np.any(idle):
+                self.want, self.want_idle = int(np.argmin(np.where(idle, self.judged, np.inf))), True
         was, self.alarm = self.alarm, D > self.threshold
         if self.alarm and not was:
             self.alarms.append(t)
@@ -460,7 +538,7 @@ class FDI:
         if margin <= llr:
             # ambiguous: the leader explains the data but not better than the runner-up: test it
             if flat[0] - L_nom > llr and mode == 0 and self.partner[i] >= 0:
-                self.want, self.want_lead = int(i), True
+                self.want, self.want_lead, self.want_idle = int(i), True, False
             return False
         # a stuck-on winner must fit by itself (module doc): -2 L against chi2_{1-p_fit}(components)
         dof = sum(self.m for b in buf if b["Si"][0, 0] > 0) + self.nax * sum(bool(b["fresh"]) for b in buf)

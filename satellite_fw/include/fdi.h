@@ -27,7 +27,10 @@
  *                   its balanced partner (opposite force and torque) in the next period
  *                   (fdi_excite; bounds in satellite_fw/gnc/fdi.py's module doc); while the
  *                   estimated speed and rate are both inside the SPEC 5 band's (quiet), a pair
- *                   at most once per quiet_pulse_periods.
+ *                   at most once per quiet_pulse_periods. In motion, a thruster neither commanded
+ *                   in the last period nor judged for idle_periods gets a pulse_max_s pulse with its
+ *                   partner (alone, once, when the partner is known failed), the longest-untested
+ *                   first.
  * Tuning (W, W_iso, thresholds, noise) is generated from satellite_fw.gnc.fdi.fdi_config (vehicle
  * TOML) into struct tfr_vehicle.fdi. Pure, fixed memory (no heap), O(W_iso^2 n n_axes) per period.
  */
@@ -89,6 +92,8 @@ struct fdi {
     double pair_pulse_t[TFR_MAX_THRUSTERS]; /**< last period start its pair was pulsed quiet [s], -INF */
     uint32_t n_unfit;                 /**< stuck-on winners refused for their own fit (fit_threshold) */
     bool want_lead;                   /**< want is the leader of an ambiguous set (quiet budget exempt) */
+    bool want_idle;                   /**< want is an idle thruster's test (in motion only; fdi.py) */
+    bool alone_done[TFR_MAX_THRUSTERS]; /**< tested alone once (its partner known failed) */
 };
 
 void fdi_init(struct fdi *f, const struct tfr_vehicle *v);

@@ -38,6 +38,8 @@ struct tfr_fdi_consts {
     double quiet_speed;          /**< a vehicle at or below this estimated speed [m/s] ... */
     double quiet_rate;           /**< ... and body rate [rad/s] (the SPEC 5 band's) is quiet */
     int quiet_pulse_periods;     /**< while quiet, a pair is pulsed at most once per this [periods] */
+    int idle_periods;            /**< in motion, an idle thruster untested this long gets a test pulse [periods] */
+    double idle_d2;              /**< the energy the idle test pulse is sized for */
     double fit_threshold[TFR_FDI_FIT_DOF + 1]; /**< chi2_{1-p_fit}(d), d = 0..: a declared fault's fit */
 };
 

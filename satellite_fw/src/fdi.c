@@ -45,6 +45,45 @@ void fdi_init(struct fdi *f, const struct tfr_vehicle *v)
     f->last_pulse_t = -INFINITY;
 }
 
+static void coast(const struct fdi *f, const double *on, uint16_t mask, int *n_c, double *m_c);
+static double quad(int m, const double *d, double Si[3][3]);
+
+/* The idle test's on-time [s] (fdi.py FDI._idle_tau): the shortest pulse_s[i] + j q whose stuck-off
+ * energy g_i^T S^-1 g_i in the coming period reaches idle_d2, g = a (on-times with the pulse),
+ * S = s_g^2 (1/n_k + 1/n_{k+1}) I + s_t^2 g^T g; pulse_max_s if none up to it does. */
+static double idle_tau(const struct fdi *f, int i, int p, const double *on, uint16_t mask, bool alone)
+{
+    const struct tfr_vehicle *v = f->v;
+    const struct tfr_fdi_consts *c = &v->fdi;
+    int n = v->n_thrusters, m = f->m;
+    double q = v->on_time_quantum_s, base = f->pulse_s[i];
+    for (int j = 0; base + j * q <= c->pulse_max_s + 1e-12; j++) {
+        double tau = base + j * q, o[TFR_MAX_THRUSTERS] = {0}, g[TFR_MAX_THRUSTERS][3] = {{0}};
+        for (int k = 0; k < n; k++) o[k] = on[k];
+        o[i] += tau;
+        if (!alone) o[p] += tau;
+        int n_c;
+        double m_c;
+        coast(f, o, mask, &n_c, &m_c);
+        for (int k = 0; k < n; k++) {
+            if (f->health[k] == FDI_STUCK_OFF) o[k] = 0.0;
+            for (int l = 0; l < m; l++) g[k][l] = f->a[k][l] * o[k];
+        }
+        double S[3][3] = {{0}}, Si[3][3] = {{0}}, sg = c->sigma_gyro * c->sigma_gyro * (1.0 / n_c + 1.0 / f->prev_n);
+        double st2 = c->impulse_sigma * c->impulse_sigma;
+        for (int a = 0; a < m; a++)
+            for (int b = 0; b < m; b++) {
+                double gg = 0.0;
+                for (int k = 0; k < n; k++) gg += g[k][a] * g[k][b];
+                S[a][b] = (a == b ? sg : 0.0) + st2 * gg;
+            }
+        if (m == 3) mat3_inv(S, Si);
+        else Si[0][0] = 1.0 / S[0][0];
+        if (quad(m, g[i], Si) >= c->idle_d2) return tau;
+    }
+    return c->pulse_max_s;
+}
+
 int fdi_excite(struct fdi *f, double t, double *on, uint16_t mask, const double *vel)
 {
     const struct tfr_vehicle *v = f->v;
@@ -52,30 +91,45 @@ int fdi_excite(struct fdi *f, double t, double *on, uint16_t mask, const double 
     int i = f->want;
     if (i < 0 || !f->have_prev) return 0;
     int p = f->partner[i];
+    bool idle = f->want_idle;
     double tau = f->pulse_s[i], win = v->window_s, mx = 0.0, nw = 0.0;
     for (int j = 0; j < v->n_thrusters; j++)
         if (on[j] > mx) mx = on[j];
     for (int j = 0; j < f->m; j++) nw += f->prev_w[j] * f->prev_w[j];
     /* quiet (settled or holding): estimated speed and rate inside the band's; then a pair at most
      * once per quiet_pulse_periods (fdi.py FDI.excite) */
-    bool quiet = false;
+    bool quiet = false, near = false;
     if (vel != NULL) {
         double nv = 0.0;
         for (int j = 0; j < v->n_axes; j++) nv += vel[j] * vel[j];
         quiet = sqrt(nv) <= c->quiet_speed && sqrt(nw) <= c->quiet_rate;
+        /* idle tests only clearly in motion: not within twice the quiet limits (arriving, settling) */
+        near = sqrt(nv) <= 2 * c->quiet_speed && sqrt(nw) <= 2 * c->quiet_rate;
     }
     /* the budget is for judging brief firings; a pair the likelihood already points at is tested */
-    bool quiet_ok = !quiet || f->want_lead || t - f->pair_pulse_t[i] >= c->quiet_pulse_periods * v->period_s - 1e-9;
-    bool ok = p >= 0 && f->health[i] == FDI_NOMINAL && f->health[p] == FDI_NOMINAL && !(mask >> i & 1u) &&
-              !(mask >> p & 1u) &&
+    bool quiet_ok = idle ? !near
+                         : (!quiet || f->want_lead || t - f->pair_pulse_t[i] >= c->quiet_pulse_periods * v->period_s - 1e-9);
+    /* an idle thruster whose partner is known failed is tested alone (no balanced pair is left) */
+    /* an idle thruster whose partner the FDI isolated is tested alone (no balanced pair is left; a
+     * partner only in the told mask, e.g. announced: no test) */
+    bool alone = idle && p >= 0 && f->health[p] != FDI_NOMINAL && !(mask >> i & 1u);
+    if (idle && p >= 0) tau = idle_tau(f, i, p, on, mask, alone);
+    bool ok = p >= 0 && f->health[i] == FDI_NOMINAL && !(mask >> i & 1u) &&
+              (alone || (f->health[p] == FDI_NOMINAL && !(mask >> p & 1u))) &&
               t - f->last_pulse_t >= c->pulse_gap * v->period_s - 1e-9 && mx < win - 1e-12 &&
-              on[i] + tau <= win + 1e-12 && on[p] + tau <= win + 1e-12 && sqrt(nw) < c->rate_limit / 2 && quiet_ok;
+              on[i] + tau <= win + 1e-12 && (alone || on[p] + tau <= win + 1e-12) && sqrt(nw) < c->rate_limit / 2 &&
+              quiet_ok;
     if (!ok) return 0;
     if (quiet) f->pair_pulse_t[i] = f->pair_pulse_t[p] = t; /* the quiet budget counts quiet pulses */
     on[i] += tau;
-    on[p] += tau;
+    if (!alone) on[p] += tau;
     f->last_pulse_t = t;
     f->n_pulses++;
+    if (idle) { /* tested: the next idle test of these valves after idle_periods */
+        f->judged[i] = t;
+        if (!alone) f->judged[p] = t;
+    }
+    if (alone) f->alone_done[i] = true;
     f->want = -1;
     return 1;
 }
@@ -261,6 +315,7 @@ static int isolate(struct fdi *f, double t, double llr)
         if (first - L_nom > llr && ba == 0 && f->partner[bi] >= 0) {
             f->want = bi;
             f->want_lead = true;
+            f->want_idle = false;
         }
         return 0;
     }
@@ -450,6 +505,7 @@ int fdi_update(struct fdi *f, double t, const double *on_times, uint16_t mask, c
     if (held) {
         f->want = -1;
         f->want_lead = false;
+        f->want_idle = false;
         if (f->alarm) return isolate(f, t, c->llr);
         int got = isolate(f, t, c->llr_quiet);
         if (got) {
@@ -474,6 +530,26 @@ int fdi_update(struct fdi *f, double t, const double *on_times, uint16_t mask, c
         if (cand && f->judged[i] < best) {
             best = f->judged[i];
             f->want = i;
+        }
+    }
+    f->want_idle = false;
+    if (f->want < 0 && c->idle_periods > 0) {
+        /* idle test (fdi.py): the longest-untested idle thruster, if no brief firing waits */
+        best = INFINITY;
+        for (int i = 0; i < n; i++) {
+            /* a valve whose partner is known failed only once: its healthy pulse is a kick the
+             * others cannot take back without rotating; none for a valve in the told mask or with
+             * its partner only there */
+            int q = f->partner[i];
+            bool p_failed = q >= 0 && f->health[q] != FDI_NOMINAL, p_told = q >= 0 && (mask >> q & 1u);
+            bool idle = f->health[i] == FDI_NOMINAL && q >= 0 && on_times[i] <= 0 &&
+                        t - f->judged[i] > c->idle_periods * T - 1e-9 && !(p_failed && f->alone_done[i]) &&
+                        !(p_told && !p_failed) && !(mask >> i & 1u);
+            if (idle && f->judged[i] < best) {
+                best = f->judged[i];
+                f->want = i;
+                f->want_idle = true;
+            }
         }
     }
     bool was = f->alarm;

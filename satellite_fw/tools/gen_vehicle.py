@@ -88,6 +88,7 @@ def vehicle_c(name: str) -> str:
                 .pulse_max_s = {_f(fc.pulse_max_s)}, .pulse_gap = {fc.pulse_gap},
                 .quiet_speed = {_f(fc.quiet_speed)}, .quiet_rate = {_f(fc.quiet_rate)},
                 .quiet_pulse_periods = {fc.quiet_pulse_periods},
+                .idle_periods = {fc.idle_periods}, .idle_d2 = {_f(fc.idle_d2)},
                 .fit_threshold = {{{fit}}}}},
         .est_dist0_sigma_m_s2 = {_f(est.dist0_sigma)}, .est_dist_walk = {_f(est.dist_walk)},
         .mix = {{
