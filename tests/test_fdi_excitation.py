@@ -209,13 +209,16 @@ def test_the_settled_hold_of_a_recorded_run_pulses_each_pair_once_a_minute():
     """`tfr-hil sim --controller mpc --failed 1 --failure-time 10 --noise --truth-errors --estimator kf`
     (seed 0, 100 s): the MPC settles by ~31 s with thruster 1 idle. Before the quiet budget the FDI
     pulsed a pair every ~2 s in the settled hold (83 pulses in 300 s, the first at 42 s, all inside
-    the band, pairs repeating every ~10 s; issue 15). Now, while the truth is inside the SPEC 5 band,
-    no pair is pulsed twice within quiet_pulse_periods, and the budget did withhold pulses there."""
+    the band, pairs repeating every ~10 s; issue 15). Now, while the truth is inside the SPEC 5 band
+    and the FDI's estimate is quiet (its rule: estimated speed and rate inside the band's; at the band's
+    edge the two differ by the estimate's error, e.g. truth 0.475 deg/s, estimate 0.515 deg/s at 89 s
+    with the hold of issue 13's session 7), no pair is pulsed twice within quiet_pulse_periods, and
+    the budget did withhold pulses there."""
     import testbed.sim as sim
     from sim_plant.goal import Tolerances, errors
 
     band = Tolerances()
-    made, withheld = [], [0]
+    made, withheld, quiet_at = [], [0], {}
 
     class Recording(FDI):
         def __init__(self, *a, **kw):
@@ -224,6 +227,9 @@ def test_the_settled_hold_of_a_recorded_run_pulses_each_pair_once_a_minute():
 
         def excite(self, t, on_times, mask=None, vel=None):
             n = len(self.pulses)
+            # quiet as the FDI judges it: the estimate's speed and last rate (FDI.excite)
+            w = np.inf if self.prev is None else float(np.linalg.norm(self.prev[1]))
+            quiet_at[t] = vel is not None and np.linalg.norm(vel) <= self.cfg.quiet_speed and w <= self.cfg.quiet_rate
             out = super().excite(t, on_times, mask, vel)
             withheld[0] += self.want >= 0 and len(self.pulses) == n and vel is not None \
                 and np.linalg.norm(vel) <= self.cfg.quiet_speed
@@ -242,7 +248,7 @@ def test_the_settled_hold_of_a_recorded_run_pulses_each_pair_once_a_minute():
     assert sum(inside) > 40  # the run does settle
     last: dict[frozenset, float] = {}
     for t, i, p in f.pulses:
-        if inside[int(round(t))]:
+        if inside[int(round(t))] and quiet_at[t]:
             pair = frozenset((i, p))
             assert t - last.get(pair, -math.inf) >= QUIET_BUDGET * f.v.period, (t, i, p)
             last[pair] = t
