@@ -296,9 +296,9 @@ def test_variants_thesis_exact_and_tuned_windowed():
         band = (0.05, 5.0, 0.005, 0.5)  # SPEC sect. 5
         if v.dof == 3:
             assert tu.options.near_goal_band == band
-        else:  # the 6DOF hold: entered in the band (attitude up to 2x, rate up to 6x), left beyond 2x (rate 6x)
-            assert tu.options.near_goal_band == (0.05, 10.0, 0.005, 3.0)
-            assert tu.options.near_goal_exit == (0.1, 10.0, 0.01, 3.0)
+        else:  # the 6DOF hold: entered in the band (attitude, rate up to 2x), left beyond 2x
+            assert tu.options.near_goal_band == (0.05, 10.0, 0.005, 1.0)
+            assert tu.options.near_goal_exit == tuple(2.0 * b for b in band)
         with pytest.raises(ValueError, match="mpc_variant"):
             make_mpc(v, v.mask([]), x_ref, SimpleNamespace(mpc_variant="fast"))
 

@@ -439,16 +439,6 @@ TUNED_WEIGHTS_6DOF = {
 # Q_r x 10 (omega ~0.12 rad/s) and Q_w x 30 (planned rates stay well under the 0.5 deg/s
 # limit; x 100 on Q_w with x 3 on Q_v and Q_att was worse, 177 s median over seeds 0-5), and a
 # 10 mm position dead-band (fuel 1.87 -> 1.80 % at equal completion, seeds 0-5).
-# Rate entry 3 deg/s (6 x the band's, exit likewise) with Q_att x 3 in the hold (issue 13, session 7):
-# with delay 4 the hold's first controls fly 4 periods after the solve that enters it, and brake the
-# rate over the first 4 s step, so the rate, the last band component in 8 of 10 runs, crossed
-# 0.5 deg/s ~6 s after an entry at 1 deg/s, while the approach's last plans (all-12 terminal, 20 s
-# ahead) braked 2-5 deg/s lazily. Entered at up to 3 deg/s the hold brakes a solve earlier; its
-# attitude pull x 3, so that a rate braked at 5-10 deg is not followed by a 0.2 deg/s drift into the
-# band (noise-free, delay 0: 37 s with the wider entry alone). thr 9, noise + truth errors, delay 4,
-# seeds 20..29 (median completion, FDI / announced): 45 / 51 s -> 44.5 / 42.5 s; seeds 30..39 FDI
-# 47 -> 45 s; noise-free announced delay 0 / 4 34 / 38 -> 33 / 39 s, FDI delay 4 43 -> 41 s. Rate
-# entry x 4: 45.5 s; x 8 the same as x 6 (the attitude limit binds); Q_att x 10: noise-free 35 / 41 s.
 # SQP iteration cap of the 6DOF hold mode's solves. With a failed thruster some hold solves end at a
 # nearly singular minimum (reduced Hessian eigenvalue -> 0: the one direction the five usable pairs
 # reach only by rotating) and converge linearly: 300-1500 iterations to the 1e-9 tolerance. Measured
@@ -470,10 +460,14 @@ HOLD_MAX_ITER = 30
 # on-board piecewise completion of scenarios/mpc_to_piecewise.toml, 232 s of its 300 s).
 HOLD_AUG_TRIES = 5
 
+# Not kept (46f3716, reverted): entering the hold at body rates up to 3 deg/s (6 x the band's) with
+# Q_att x 3 in it. Thr 9 (FDI, noise + truth errors, delay 4, seeds 0..19) went 46.5 -> 45.0 s before
+# the FDI's idle test and stayed at 47.0 s with it (19/20 -> 20/20), but every double at seed 0 (132
+# runs, both maneuvers) fell from 57/66 sets handled to 49/66 (117 -> 108 runs completed).
 HOLD_6DOF = {
-    "near_goal_band": tuple(np.array(COMPLETION_TOL) * (1.0, 2.0, 1.0, 6.0)),
-    "near_goal_exit": tuple(np.array(COMPLETION_TOL) * (2.0, 2.0, 2.0, 6.0)),
-    "hold_Q": tuple(TUNED_WEIGHTS_6DOF["Q"] * np.array([10.0] * 3 + [1.0] * 3 + [3.0] * 3 + [30.0] * 3)),
+    "near_goal_band": tuple(np.array(COMPLETION_TOL) * (1.0, 2.0, 1.0, 2.0)),
+    "near_goal_exit": tuple(np.array(COMPLETION_TOL) * 2.0),
+    "hold_Q": tuple(TUNED_WEIGHTS_6DOF["Q"] * np.array([10.0] * 3 + [1.0] * 6 + [30.0] * 3)),
     "hold_deadband_m": 0.01,
     "hold_max_iter": HOLD_MAX_ITER,
 }
