@@ -63,16 +63,23 @@ def print_summary(s: dict, as_json: bool) -> None:
     Console().print(tab)
 
 
-def cmd_sim(a) -> int:
-    from testbed.sim import SimOptions, run_sim
+def sim_options(a):
+    """The SimOptions a parsed `tfr-hil sim` command line flies."""
+    from testbed.sim import SimOptions
 
-    opts = SimOptions(vehicle=a.vehicle, controller=a.controller, failed=a.failed, maneuver=a.maneuver,
+    return SimOptions(vehicle=a.vehicle, controller=a.controller, failed=a.failed, maneuver=a.maneuver,
                       duration_s=a.duration, delay_periods=a.delay_periods, prediction=not a.no_prediction,
                       seed=a.seed, noise=a.noise, truth_errors=a.truth_errors, attitude_error=a.attitude_error,
                       mpc_variant=a.mpc_variant, estimator=a.estimator, failure_time_s=a.failure_time,
                       failure_mode=a.failure_mode, announce=a.announce_failures,
                       engage_period=a.engage_period, can_frames=a.can_frames,
                       extra={} if a.mpc_max_iter is None else {"mpc_max_iter": a.mpc_max_iter})
+
+
+def cmd_sim(a) -> int:
+    from testbed.sim import run_sim
+
+    opts = sim_options(a)
     cb, prog = _progress(f"sim {a.vehicle} {a.controller}")
     with prog:
         res = run_sim(opts, cb)

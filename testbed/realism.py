@@ -31,14 +31,23 @@ class Row:
     extra: dict = field(default_factory=dict)
 
 
-REAL = {"noise": True, "truth_errors": True, "estimator": "kf", "duration_s": 300.0}
+# The issue's commands carry no --announce-failures, so every row flies the `tfr-hil sim` CLI's
+# default: failures found by the on-board FDI (SimOptions.announce defaults to True, the oracle;
+# rows say announce explicitly). A "-announced" row is its command with --announce-failures (the
+# oracle arm); the noise-free 35 s / 39 s of the issue were measured announced, before the FDI.
+REAL = {"noise": True, "truth_errors": True, "estimator": "kf", "duration_s": 300.0, "announce": False}
+IDEAL = {"vehicle": "6dof", "controller": "mpc", "failed": (9,), "duration_s": 300.0}
 ROWS = (
     Row("mpc6", {"vehicle": "6dof", "controller": "mpc", "failed": (9,), "delay_periods": 4, **REAL},
         ">= 19/20, median <= 45 s, fuel <= 2.0 %"),
-    Row("mpc6-ideal-d0", {"vehicle": "6dof", "controller": "mpc", "failed": (9,), "duration_s": 300.0},
-        "35 s (noise-free)", seeds=False),
-    Row("mpc6-ideal-d4", {"vehicle": "6dof", "controller": "mpc", "failed": (9,), "delay_periods": 4,
-                          "duration_s": 300.0}, "39 s (noise-free)", seeds=False),
+    Row("mpc6-announced", {"vehicle": "6dof", "controller": "mpc", "failed": (9,), "delay_periods": 4,
+                           **REAL, "announce": True}, "(oracle arm of mpc6)"),
+    Row("mpc6-ideal-d0", {**IDEAL, "announce": False}, "(noise-free)", seeds=False),
+    Row("mpc6-ideal-d4", {**IDEAL, "delay_periods": 4, "announce": False}, "(noise-free)", seeds=False),
+    Row("mpc6-ideal-d0-announced", {**IDEAL, "announce": True}, "35 s (noise-free, as when filed)",
+        seeds=False),
+    Row("mpc6-ideal-d4-announced", {**IDEAL, "delay_periods": 4, "announce": True},
+        "39 s (noise-free, as when filed)", seeds=False),
     Row("piecewise", {"vehicle": "6dof", "controller": "piecewise", "failed": (9,), **REAL},
         ">= 19/20 (thesis hardware 90 s, 2.5 %)"),
     Row("pd", {"vehicle": "6dof", "controller": "pd-mix", **REAL}, "20/20"),
