@@ -96,7 +96,10 @@ def plot_run(res, out_dir, title: str | None = None, predictions=None) -> list[P
     for ax in axs[1]:
         ax.set_xlabel("time [s]")
     fig.suptitle(_title(s, title), fontsize=11)
-    fig.tight_layout()
+    key = "solid: truth; flat dashed: goal" + ("; thin dashed: each MPC plan's predicted states" if preds else "")
+    fig.text(0.5, 0.005, key + ("; green: completion time" if tc is not None else ""), ha="center",
+             fontsize=8, color="0.3")
+    fig.tight_layout(rect=(0, 0.02, 1, 1))
     p1 = out / "states.png"
     fig.savefig(p1, dpi=110)
     plt.close(fig)
