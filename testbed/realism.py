@@ -2,7 +2,8 @@
 
 Each row is one `tfr-hil sim` configuration flown for every seed; the table gives how many
 completed (SPEC 5, truth state), the median completion time and fuel of the completed runs and
-the median estimate RMS (position mm, attitude deg, rate deg/s over the last 30 s). Long: keep
+the estimate RMS (position mm, attitude deg, rate deg/s over the last 30 s), median and max over
+the seeds. Long: keep
 it out of the test suite (20 seeds x 8 rows is ~160 runs of up to 300 s sim).
 
     tfr-hil realism --seeds 0-19 --jobs 2            # the table
@@ -87,6 +88,9 @@ def table(results: list[dict], rows) -> list[dict]:
             "median_est_position_mm": _median([1e3 * e["position_m"] for e in est]),
             "median_est_attitude_deg": _median([e["attitude_deg"] for e in est]),
             "median_est_rate_deg_s": _median([e["rate_deg_s"] for e in est]),
+            "max_est_position_mm": max([1e3 * e["position_m"] for e in est], default=None),
+            "max_est_attitude_deg": max([e["attitude_deg"] for e in est], default=None),
+            "max_est_rate_deg_s": max([e["rate_deg_s"] for e in est], default=None),
             "failed_seeds": [x["seed"] for x in rs if not x["completed"]], "wants": r.wants,
         })
     return out
@@ -120,13 +124,15 @@ def cmd_realism(a) -> int:
 
     def f(x, fmt):
         return "-" if x is None else format(x, fmt)
-    print(f"{'row':14s} {'done':>6s} {'t_c med':>8s} {'fuel med':>8s} {'est mm':>7s} {'est deg':>7s} "
-          f"{'est deg/s':>9s}  wants / failed seeds")
+    print("estimate RMS over the last 30 s (median / max over the seeds): position mm, attitude deg, rate deg/s")
+    print(f"{'row':24s} {'done':>6s} {'t_c med':>8s} {'fuel med':>8s} {'est mm':>11s} {'est deg':>11s} "
+          f"{'est deg/s':>13s}  wants / failed seeds")
     for t in tab:
-        print(f"{t['row']:14s} {t['completed']:>3d}/{t['runs']:<2d} {f(t['median_completion_s'], '8.1f')} "
-              f"{f(t['median_fuel_pct'], '8.2f')} {f(t['median_est_position_mm'], '7.2f')} "
-              f"{f(t['median_est_attitude_deg'], '7.3f')} {f(t['median_est_rate_deg_s'], '9.4f')}  "
-              f"{t['wants']} / {t['failed_seeds']}")
+        print(f"{t['row']:24s} {t['completed']:>3d}/{t['runs']:<2d} {f(t['median_completion_s'], '8.1f')} "
+              f"{f(t['median_fuel_pct'], '8.2f')} {f(t['median_est_position_mm'], '5.2f')}/"
+              f"{f(t['max_est_position_mm'], '<5.2f')} {f(t['median_est_attitude_deg'], '5.3f')}/"
+              f"{f(t['max_est_attitude_deg'], '<5.3f')} {f(t['median_est_rate_deg_s'], '6.4f')}/"
+              f"{f(t['max_est_rate_deg_s'], '<6.4f')}  {t['wants']} / {t['failed_seeds']}")
     return 0
 
 

@@ -37,3 +37,17 @@ def test_each_realism_row_is_the_sim_command_line(name):
 def test_the_failure_rows_are_found_on_board_unless_named_announced():
     for r in ROWS:
         assert r.opts["announce"] == r.name.endswith("-announced"), r.name
+
+
+def test_the_table_gives_median_and_max_of_the_estimate_rms_over_the_seeds():
+    from testbed.realism import table
+
+    row = {r.name: r for r in ROWS}["pd"]
+    runs = [{"row": "pd", "seed": s, "completed": s != 2, "completion_time_s": 20.0 + s, "fuel_pct": 2.0,
+             "estimate_rms": {"position_m": 1e-3 * (s + 1), "attitude_deg": 0.1 * (s + 1), "rate_deg_s": 0.01}}
+            for s in range(3)]
+    (t,) = table(runs, [row])
+    assert (t["completed"], t["runs"], t["failed_seeds"]) == (2, 3, [2])
+    assert t["median_completion_s"] == 20.5  # over the completed runs only: (20 + 21) / 2
+    assert t["median_est_position_mm"] == 2.0 and t["max_est_position_mm"] == 3.0
+    assert t["max_est_attitude_deg"] == 0.30000000000000004 and t["max_est_rate_deg_s"] == 0.01
