@@ -50,4 +50,4 @@ def test_the_table_gives_median_and_max_of_the_estimate_rms_over_the_seeds():
     assert (t["completed"], t["runs"], t["failed_seeds"]) == (2, 3, [2])
     assert t["median_completion_s"] == 20.5  # over the completed runs only: (20 + 21) / 2
     assert t["median_est_position_mm"] == 2.0 and t["max_est_position_mm"] == 3.0
-    assert t["max_est_attitude_deg"] == 0.30000000000000004 and t["max_est_rate_deg_s"] == 0.01
+    assert t["max_est_attitude_deg"] == pytest.approx(0.3) and t["max_est_rate_deg_s"] == 0.01
