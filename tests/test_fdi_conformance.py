@@ -53,7 +53,7 @@ class CFdi(ctypes.Structure):
                 ("judged", ctypes.c_double * MAXT), ("want", ctypes.c_int), ("last_pulse_t", ctypes.c_double),
                 ("n_pulses", ctypes.c_uint32), ("pair_pulse_t", ctypes.c_double * MAXT),
                 ("n_unfit", ctypes.c_uint32), ("want_lead", ctypes.c_bool), ("want_idle", ctypes.c_bool),
-                ("alone_done", ctypes.c_bool * MAXT)]
+                ("alone_done", ctypes.c_bool * MAXT), ("new_bits", ctypes.c_uint16), ("n_pair_iso", ctypes.c_uint32)]
 
 
 @pytest.fixture(scope="module")
@@ -112,9 +112,9 @@ CASES = {
     "3dof-on-2": dict(vehicle="3dof", controller="pd-mix", failed=(2,), failure_time_s=5.0,
                       failure_mode="stuck-on", duration_s=20.0),
     "6dof-off-9+10-mpc": dict(vehicle="6dof", controller="mpc", failed=(9, 10), failure_time_s=10.0,  # a pure-
-                              duration_s=95.0, estimator="kf", seed=0),  # force pair: stuck-on refused for fit
-                              # (with the idle tests: 2 refusals, 9 at 59 s, 10 at 89 s; seed 1 now finds
-                              # both at 27-29 s without a refusal)
+                              duration_s=95.0, estimator="kf", seed=0),  # force pair fired together: declared
+                              # as a pair (one at a time it was 9 at 59 s and 10 at 88 s, after 2 stuck-on
+                              # refusals for fit)
     "6dof-off-4+10-mpc": dict(vehicle="6dof", controller="mpc", failed=(4, 10), failure_time_s=10.0,  # idle
                               duration_s=40.0, estimator="kf", seed=2),  # tests; 4 tested alone (10 failed)
     "6dof-off-2+9-mpc": dict(vehicle="6dof", controller="mpc", failed=(2, 9), failure_time_s=10.0,  # healthy
@@ -140,6 +140,7 @@ def test_c_fdi_replays_the_python_verdicts(lib, case):
     np.testing.assert_array_equal(list(c.pulse_s)[:v.n_thrusters], py.pulse_s)
     pulses = quiet_withheld = quiet_fired = 0
     for k, (t, on, mask, w, att, inn, S, K) in enumerate(calls):
+        n_iso = len(py.isolations)
         py.update(t, on, mask, w, att=att, pos_inn=inn, pos_S=S, pos_K=K)
         if K is not None:  # the C gain is [r, v, d] (d = 0 without the disturbance state)
             K = np.concatenate([K, np.zeros(3 - len(K))])
@@ -153,11 +154,14 @@ def test_c_fdi_replays_the_python_verdicts(lib, case):
         # the excitation request (and whether it is an ambiguous leader's), the fit refusals
         assert c.want == py.want and bool(c.want_lead) == py.want_lead and c.n_unfit == py.unfit, t
         assert bool(c.want_idle) == py.want_idle, t
+        assert c.n_pair_iso == py.pair_isolations, t
         np.testing.assert_allclose(np.array(c.e_known)[:py.nax], py.e_known, rtol=1e-9, atol=1e-12)
-        if got:
-            iso = py.isolations[-1]
-            assert got == iso.thruster and c.iso_t[got - 1] == iso.t and c.iso_onset[got - 1] == iso.onset_s
-            assert c.iso_margin[got - 1] == pytest.approx(iso.margin, rel=1e-9)
+        new = py.isolations[n_iso:]  # one, or a pair declared together (the lower first)
+        assert got == (new[0].thruster if new else 0), t
+        assert c.new_bits == sum(1 << (i.thruster - 1) for i in new), t
+        for iso in new:
+            assert c.iso_t[iso.thruster - 1] == iso.t and c.iso_onset[iso.thruster - 1] == iso.onset_s
+            assert c.iso_margin[iso.thruster - 1] == pytest.approx(iso.margin, rel=1e-9)
         if k + 1 < len(calls) and calls[k + 1][1] is not None:  # the test pulse on the next period's on-times
             nxt = np.zeros(MAXT)
             nxt[:v.n_thrusters] = calls[k + 1][1]
@@ -189,9 +193,14 @@ def test_c_fdi_replays_the_python_verdicts(lib, case):
     elif case == "6dof-off-2+9-mpc":  # 3's partner 9 known failed: 3 tested alone, once, and healthy
         assert [i for _, i, p in py.pulses if p == 0] == [3] and py.alone_done[2]
         assert sorted((i.thruster, i.mode) for i in py.isolations) == [(2, "stuck-off"), (9, "stuck-off")]
-    elif case == "6dof-off-9+10-mpc":  # stuck-on winners refused for their fit, then both found stuck-off
-        assert py.unfit > 0
+    elif case == "6dof-off-9+10-mpc":  # both valves declared together, as the pair hypothesis
         assert sorted((i.thruster, i.mode) for i in py.isolations) == [(9, "stuck-off"), (10, "stuck-off")]
+        assert py.pair_isolations == 1 and py.isolations[0].t == py.isolations[1].t
+        # within one isolation window (W_iso periods) of the first commanded firing, the onset still in it:
+        # the pair fits every period from its onset on (measured: 5 periods); one valve at a time, the
+        # second came 78 periods after it
+        first = min(e["first_commanded_s"] for e in summary["fdi"]["events"])
+        assert py.isolations[0].t - first <= py.cfg.W_iso * v.period
     elif kw.get("failed"):  # the isolation path was exercised: the injected thruster, in its mode
         (ev,) = summary["fdi"]["events"]
         assert ev["isolated_as"] == kw.get("failure_mode", "stuck-off")

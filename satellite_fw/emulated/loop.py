@@ -211,12 +211,15 @@ class SatelliteLoop:
         self.fdi.update(t, self.last_on, self.failed, self.est.rate, **translation_inputs(self.est))
         if len(self.fdi.alarms) > n_alarms:
             events.append({"type": "fdi-alarm"})
+        off = 0  # one thruster, or two valves declared together (a pair failed off): one mask change
         for iso in self.fdi.isolations[n_iso:]:
             events.append({"type": "fdi", "thruster": iso.thruster, "mode": iso.mode, "onset_s": iso.onset_s,
                            "margin": round(iso.margin, 3)})
             self._health_dirty = True
             if iso.mode == "stuck-off":
-                self._health_step(k, 1 << (iso.thruster - 1), events)
+                off |= 1 << (iso.thruster - 1)
+        if off:
+            self._health_step(k, off, events)
 
     def _inbound(self, k: int, t: float, received, rejected, msgs: list, events: list) -> None:
         """2. Any verified frame proves the link; schedules to the buffer, then the commands, judged in

@@ -36,6 +36,16 @@ explained them least badly was declared (-2 L = 1947 over d = 48, where true sin
 -2 L ~ d: 0.4-44 over 6-48), the first of a chain of four false stuck-on declarations (issue 15).
 Stuck-off winners are not held to it: the first of two such failures cannot fit before the second is
 known, and declaring it is how the second is found (9 at 22 s, then 10 at 25 s).
+Pairs (two valves failed off at one onset): when no single (thruster, mode) is declared, the pair
+hypotheses h = (i, j, onset) are judged too. Their signature is the sum of the members' (rate and
+translation are linear in the missing impulses), so from the single terms
+    q_ij = q_i + q_j - q0 + 2 s_i^T S^-1 s_j   per rate period,   the same with mu_i + mu_j per fix;
+the best pair of nominal valves is declared (both at once) when it leads nominal, every single and
+every other pair by lambda and fits by itself (the chi-square test above), once both were commanded in
+PAIR_MIN_PERIODS periods of the window. A pure-force pair fired together (6DOF 9 + 10: -y force, torques
+cancelling) has no rate signature and twice a single's translation one, so no single fits it; one at a
+time, 9 + 10 failed at 10 s (MPC, seed 0, fdi_stats recovery) were declared at 59 and 88 s, after two
+stuck-on refusals, and the run never completed; as a pair, both at 15 s, completed at 41 s.
 Translation (every hypothesis, both modes): the estimator's translation Kalman filter (per inertial
 axis, state [r, v(, d)], transition F, gain K_j of each fix; satellite_fw.gnc.estimator) predicts
 with the commanded impulses, so a fault adds to its state error the impulse the filter did not
@@ -107,6 +117,11 @@ from sim_plant.vehicle import Vehicle
 
 HEALTH = ("nominal", "stuck-off", "stuck-on")
 ONSET_TIE_NATS = 1e-6  # onsets whose log-likelihoods differ by less are equally likely [nats]
+# a pair's members must both be commanded in this many periods of the window before the pair is a
+# hypothesis: two coincident failures are rarer than one, and in a single period one disturbance of the
+# right shape fakes them (a loop whose measured state never moves: 1 + 8 fired for +y torque, no rate
+# seen, declared as a pair after one period)
+PAIR_MIN_PERIODS = 2
 
 
 def _chi2_sf(x: float, k: int) -> float:
@@ -183,6 +198,7 @@ class FDIConfig:
     p_fit: float = 1e-9
     idle_periods: int = 10
     idle_d2: float = 80.0
+    pairs: bool = True
 
 
 def fdi_config(v: Vehicle, **kw) -> FDIConfig:
@@ -262,6 +278,7 @@ class FDI:
         self.pair_pulse_t = np.full(n, -np.inf)  # start of the last period its pair was pulsed quiet [s]
         self.pulses: list[tuple[float, int, int]] = []  # (period start [s], thruster, partner), 1-based
         self.unfit = 0  # stuck-on winners refused for their own fit (module doc)
+        self.pair_isolations = 0  # two valves declared at once (_isolate_pair)
 
     @property
     def m(self) -> int:
@@ -472,12 +489,14 @@ class FDI:
         elif self._isolate(t, c.llr_quiet):
             self.alarms.append(t)  # small firings accumulated: the isolation is the detection
 
-    def _translation(self, buf: list[dict]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _translation(self, buf: list[dict]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Translation quadratic terms over the window: nominal's per period (K,), each onset's sum
-        over its periods (K, 2, n), and each onset's filter state error at the end (K, 2, n, nax, 3)."""
+        over its periods (K, 2, n), each onset's filter state error at the end (K, 2, n, nax, 3) and
+        each onset's stuck-off pair cross term 2 sum mu_i . mu_j / S_r (K, n, n)."""
         K = len(buf)
         E = np.zeros((K,) + buf[0]["dz"].shape)
         Q = np.zeros((K,) + buf[0]["dz"].shape[:2])
+        C = np.zeros((K,) + buf[0]["dz"].shape[1:2] * 2)
         q0 = np.zeros(K)
         e2 = self.cfg.impulse_sigma ** 2
         for k, b in enumerate(buf):
@@ -492,8 +511,49 @@ class FDI:
             q[:, 1] = dd[:, 1] * dd[:, 1] / Sh + np.log1p(e2 * mu[:, 1] * mu[:, 1] / Sr)
             Q[:k + 1] += q.sum(axis=-1)
             q0[k] = float(b["nu"] @ b["nu"]) / Sr
+            C[:k + 1] += 2.0 * np.einsum("oia,oja->oij", mu[:, 0], mu[:, 0]) / Sr
             E[:k + 1] = E[:k + 1] - mu[..., None] * b["K"]
-        return q0, Q, E
+        return q0, Q, E, C
+
+    def _isolate_pair(self, t: float, llr: float, buf: list[dict], q0r, qo, Si, q0t, Qo, Ct, E, L_nom: float,
+                      L_single: float, dof: int) -> bool:
+        """Two valves failed off at one onset (module doc): the pair's signature is the sum of its
+        members', so per period (r - s_i - s_j)^T Si (r - s_i - s_j) = q_i + q_j - q0 + 2 s_i^T Si s_j,
+        and per fix the same with mu_i + mu_j (Ct). Declared when the best pair leads nominal, every
+        single hypothesis and every other pair by ``llr`` and fits by itself (-2 L within
+        chi2_{1-p_fit}(dof)). qo (K, n) / Qo (onset, n): the stuck-off singles' rate terms per period and
+        translation sums per onset; q0r / q0t: nominal's rate and translation per period."""
+        K, n = len(buf), self.v.n_thrusters
+        g = np.stack([b["sig"][0] for b in buf])  # (K, n, m): the stuck-off signatures -g
+        X = 2.0 * np.einsum("kim,kmp,kjp->kij", g, Si, g)
+        per = qo[:, :, None] + qo[:, None, :] - q0r[:, None, None] + X  # (K, n, n) rate, per period
+        q0 = q0r + q0t
+        c0 = np.concatenate([[0.0], np.cumsum(q0)])
+        suf = np.concatenate([np.cumsum(per[::-1], axis=0)[::-1], np.zeros((1, n, n))])
+        t0 = np.concatenate([np.cumsum(q0t[::-1])[::-1], [0.0]])  # nominal's translation from o on
+        Lp = -0.5 * (c0[:K, None, None] + suf[:K] + Qo[:, :, None] + Qo[:, None, :] - t0[:K, None, None] + Ct)
+        ok = (self.health == "nominal")
+        # periods in which both members were commanded (a stuck-off signature: rate or velocity)
+        fired = np.stack([np.any(b["sig"][0] != 0.0, axis=1) | np.any(b["dz"][0, :, :, 1] != 0.0, axis=1)
+                          for b in buf]).astype(int)  # (K, n)
+        both = fired.T @ fired  # (n, n)
+        valid = np.triu(np.ones((n, n), bool), 1) & ok[:, None] & ok[None, :] & (both >= PAIR_MIN_PERIODS)
+        Lb = np.where(valid, np.max(Lp, axis=0), -np.inf)  # (n, n)
+        flat = np.sort(Lb.ravel())[::-1]
+        i, j = np.unravel_index(int(np.argmax(Lb)), Lb.shape)
+        margin = float(flat[0] - max(L_nom, L_single, flat[1]))
+        if not (margin > llr) or -2.0 * float(flat[0]) > fit_threshold(self.cfg.p_fit, dof):
+            return False
+        o = K - 1 - int(np.argmax((Lp[:, i, j] >= flat[0] - ONSET_TIE_NATS)[::-1]))
+        for tid in (i, j):
+            self.health[tid] = "stuck-off"
+            self.isolations.append(Isolation(int(tid) + 1, "stuck-off", t, buf[o]["t0"], margin))
+        self.e_known = self.e_known + E[o, 0, i] + E[o, 0, j]
+        self.buf.clear()
+        self.alarm = False
+        self.want = -1
+        self.pair_isolations += 1
+        return True
 
     def _isolate(self, t: float, llr: float) -> bool:
         """Likelihood over (thruster, mode, onset) in the isolation window; declare the best when
@@ -517,7 +577,8 @@ class FDI:
             ss = np.einsum("kni,kni->kn", sg, Ss)
             ds = np.einsum("kni,kni->kn", dd, Ss)
             q[:, 1, :] += -e2 * ds * ds / (1.0 + e2 * ss) + np.log1p(e2 * ss)
-        q0t, Qt, E = self._translation(buf)
+        q0r = q0
+        q0t, Qt, E, Ct = self._translation(buf)
         q0 = q0 + q0t
         K = len(buf)
         # onset o: periods < o nominal, o the onset period, > o faulty (rate), >= o faulty (translation);
@@ -535,16 +596,18 @@ class FDI:
         flat = np.sort(Lb.ravel())[::-1]
         mode, i = np.unravel_index(int(np.argmax(Lb)), Lb.shape)
         margin = float(flat[0] - max(L_nom, flat[1]))
+        dof = sum(self.m for b in buf if b["Si"][0, 0] > 0) + self.nax * sum(bool(b["fresh"]) for b in buf)
         if margin <= llr:
             # ambiguous: the leader explains the data but not better than the runner-up: test it
             if flat[0] - L_nom > llr and mode == 0 and self.partner[i] >= 0:
                 self.want, self.want_lead, self.want_idle = int(i), True, False
-            return False
+            return self.cfg.pairs and self._isolate_pair(t, llr, buf, q0r, qh[:, 0], Si, q0t, Qt[:, 0], Ct, E,
+                                                         L_nom, float(flat[0]), dof)
         # a stuck-on winner must fit by itself (module doc): -2 L against chi2_{1-p_fit}(components)
-        dof = sum(self.m for b in buf if b["Si"][0, 0] > 0) + self.nax * sum(bool(b["fresh"]) for b in buf)
         if mode == 1 and -2.0 * float(flat[0]) > fit_threshold(self.cfg.p_fit, dof):
             self.unfit += 1
-            return False
+            return self.cfg.pairs and self._isolate_pair(t, llr, buf, q0r, qh[:, 0], Si, q0t, Qt[:, 0], Ct, E,
+                                                         L_nom, float(flat[0]), dof)
         self.health[i] = HEALTH[1 + mode]
         self.isolations.append(Isolation(int(i) + 1, HEALTH[1 + mode], t, buf[best_o[mode, i]]["t0"], margin))
         self.e_known = self.e_known + E[best_o[mode, i], mode, i]

@@ -22,6 +22,9 @@
  *                   e- = F e+ + dz, mu = e-[r] in the fix innovation, e+ = e- - K mu; each fix adds
  *                   |nu - mu|^2 / S_r (stuck-on: S_r + s_t^2 mu^2 per axis, with its log-det).
  *                   Faults already isolated are taken out of nu the same way (e_known).
+ *   pairs           when no single is declared: two valves failed off at one onset, q_ij = q_i + q_j
+ *                   - q0 + 2 s_i^T Si s_j per period (mu_i + mu_j per fix), declared together under
+ *                   the same margin and fit tests once both fired in pair_min_periods periods.
  *   excitation      a thruster commanded too briefly to judge (energy < judge_d2, none above it
  *                   for judge_periods) or the leader of an ambiguous set gets a test pulse with
  *                   its balanced partner (opposite force and torque) in the next period
@@ -94,6 +97,8 @@ struct fdi {
     bool want_lead;                   /**< want is the leader of an ambiguous set (quiet budget exempt) */
     bool want_idle;                   /**< want is an idle thruster's test (in motion only; fdi.py) */
     bool alone_done[TFR_MAX_THRUSTERS]; /**< tested alone once (its partner known failed) */
+    uint16_t new_bits;                /**< thrusters declared failed in the last fdi_update call */
+    uint32_t n_pair_iso;              /**< pairs declared together (two valves failed off at one onset) */
 };
 
 void fdi_init(struct fdi *f, const struct tfr_vehicle *v);
@@ -104,7 +109,8 @@ void fdi_init(struct fdi *f, const struct tfr_vehicle *v);
  * estimator's rate at the period end [rad/s], att its attitude then (quaternion scalar last, 3DOF
  * att[0] = theta; NULL: none), pos_inn[n_axes] [m] / pos_S [m^2] this period's position-fix
  * innovation and variance, pos_K[3] that update's gain (either NULL: no fix). Returns the 1-based
- * thruster isolated in this call, or 0.
+ * thruster isolated in this call (of a pair declared together: the lower one), or 0; new_bits has
+ * every thruster declared in the call.
  */
 int fdi_update(struct fdi *f, double t, const double *on_times, uint16_t mask, const double *omega,
                const double *att, const double *pos_inn, double pos_S, const double *pos_K);

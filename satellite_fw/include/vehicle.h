@@ -40,6 +40,8 @@ struct tfr_fdi_consts {
     int quiet_pulse_periods;     /**< while quiet, a pair is pulsed at most once per this [periods] */
     int idle_periods;            /**< in motion, an idle thruster untested this long gets a test pulse [periods] */
     double idle_d2;              /**< the energy the idle test pulse is sized for */
+    int pairs;                   /**< 1: two valves failed off at one onset are a hypothesis too (fdi.py) */
+    int pair_min_periods;        /**< ... once both were commanded in this many periods of the window */
     double fit_threshold[TFR_FDI_FIT_DOF + 1]; /**< chi2_{1-p_fit}(d), d = 0..: a declared fault's fit */
 };
 

@@ -205,9 +205,11 @@ static void prop_F(double T, double e[3])
 /* Translation terms of onset o over periods o..K-1 of the window b: the filter state error of each
  * hypothesis e- = F e+ + dz, mu = e-[0] in the fix innovation, e+ = e- - K mu (e = 0 before o); each
  * fix adds sum over axes of (nu - mu)^2 / S_r (stuck-on: / (S_r + s_t^2 mu^2), + log1p(s_t^2 mu^2 / S_r))
- * to Q[mode][thruster]; e ends as the state error after period K-1. */
+ * to Q[mode][thruster]; e ends as the state error after period K-1. Cx (NULL: not wanted) gets the
+ * stuck-off pair cross term, each fix adding 2 sum over axes of mu_i mu_j / S_r (fdi.py _translation). */
 static void translation_onset(const struct fdi *f, const struct fdi_period *b, int K, int o,
-                              double Q[2][TFR_MAX_THRUSTERS], double e[2][TFR_MAX_THRUSTERS][3][3])
+                              double Q[2][TFR_MAX_THRUSTERS], double e[2][TFR_MAX_THRUSTERS][3][3],
+                              double Cx[TFR_MAX_THRUSTERS][TFR_MAX_THRUSTERS])
 {
     const struct tfr_vehicle *v = f->v;
     int n = v->n_thrusters, nax = v->n_axes;
@@ -215,7 +217,11 @@ static void translation_onset(const struct fdi *f, const struct fdi_period *b, i
     memset(e, 0, sizeof(double) * 2 * TFR_MAX_THRUSTERS * 9);
     for (int a = 0; a < 2; a++)
         for (int i = 0; i < n; i++) Q[a][i] = 0.0;
-    for (int k = o; k < K; k++)
+    if (Cx != NULL)
+        for (int i = 0; i < n; i++)
+            for (int j = 0; j < n; j++) Cx[i][j] = 0.0;
+    for (int k = o; k < K; k++) {
+        double mu0[TFR_MAX_THRUSTERS][3] = {{0}};
         for (int a = 0; a < 2; a++)
             for (int i = 0; i < n; i++) {
                 double q = 0.0;
@@ -225,12 +231,120 @@ static void translation_onset(const struct fdi *f, const struct fdi_period *b, i
                     for (int j = 0; j < 3; j++) x[j] = x[j] + b[k].dz[a][i][ax][j];
                     if (!b[k].fresh) continue;
                     double mu = x[0], dd = b[k].nu[ax] - mu;
+                    if (a == 0) mu0[i][ax] = mu;
                     if (a == 1) q += dd * dd / (b[k].Sr + e2 * mu * mu) + log1p(e2 * mu * mu / b[k].Sr);
                     else q += dd * dd / b[k].Sr;
                     for (int j = 0; j < 3; j++) x[j] = x[j] - mu * b[k].K[j];
                 }
                 if (b[k].fresh) Q[a][i] += q;
             }
+        if (Cx != NULL && b[k].fresh)
+            for (int i = 0; i < n; i++)
+                for (int j = 0; j < n; j++) {
+                    double d = 0.0;
+                    for (int ax = 0; ax < nax; ax++) d += mu0[i][ax] * mu0[j][ax];
+                    Cx[i][j] += 2.0 * d / b[k].Sr;
+                }
+    }
+}
+
+/* What isolate computed that the pair test (isolate_pair) reuses. */
+struct pair_terms {
+    const struct fdi_period *b;
+    int K;
+    const double *q0r, *q0t;                          /**< nominal's rate / translation term per period */
+    const double (*qo)[TFR_MAX_THRUSTERS];            /**< [period][thruster] stuck-off rate term */
+    const double *c0;                                 /**< prefix sums of nominal's terms */
+    const double (*Qt)[2][TFR_MAX_THRUSTERS];         /**< [onset][mode][thruster] translation sums */
+    const double (*Ct)[TFR_MAX_THRUSTERS][TFR_MAX_THRUSTERS]; /**< [onset] pair cross terms */
+    double L_nom, L_single;                           /**< nominal's and the best single's log-likelihood */
+    int dof;                                          /**< the window's residual components */
+};
+
+/* Two valves failed off at one onset (fdi.py FDI._isolate_pair): per period (r - s_i - s_j)^T Si
+ * (r - s_i - s_j) = q_i + q_j - q0 + 2 s_i^T Si s_j, per fix the same with mu_i + mu_j (Ct); the best
+ * pair of nominal valves is declared when it leads nominal, every single and every other pair by llr
+ * and its -2 L is within fit_threshold[dof]. Returns the lower 1-based thruster declared, or 0. */
+static int isolate_pair(struct fdi *f, double t, double llr, const struct pair_terms *p)
+{
+    const struct tfr_vehicle *v = f->v;
+    int n = v->n_thrusters, m = f->m, K = p->K;
+    const struct fdi_period *b = p->b;
+    double Lp[FDI_MAX_BUF][TFR_MAX_THRUSTERS][TFR_MAX_THRUSTERS];
+    double suf[TFR_MAX_THRUSTERS][TFR_MAX_THRUSTERS] = {{0}}, t0[FDI_MAX_BUF + 1];
+    t0[K] = 0.0;
+    for (int k = K - 1; k >= 0; k--) t0[k] = (k == K - 1 ? 0.0 : t0[k + 1]) + p->q0t[k];
+    for (int k = K - 1; k >= 0; k--) { /* suffix sums of the per-period rate terms, from the end */
+        double Sg[TFR_MAX_THRUSTERS][3] = {{0}};
+        for (int j = 0; j < n; j++)
+            for (int a = 0; a < m; a++)
+                for (int c = 0; c < m; c++) Sg[j][a] += b[k].Si[a][c] * b[k].sig[0][j][c];
+        for (int i = 0; i < n; i++)
+            for (int j = 0; j < n; j++) {
+                double x = 0.0;
+                for (int a = 0; a < m; a++) x += b[k].sig[0][i][a] * Sg[j][a];
+                double per = p->qo[k][i] + p->qo[k][j] - p->q0r[k] + 2.0 * x;
+                suf[i][j] = (k == K - 1 ? 0.0 : suf[i][j]) + per;
+                Lp[k][i][j] = -0.5 * (p->c0[k] + suf[i][j] + p->Qt[k][0][i] + p->Qt[k][0][j] - t0[k] + p->Ct[k][i][j]);
+            }
+    }
+    /* periods in which both members were commanded (a stuck-off signature: rate or velocity) */
+    int both[TFR_MAX_THRUSTERS][TFR_MAX_THRUSTERS] = {{0}};
+    for (int k = 0; k < K; k++) {
+        bool fired[TFR_MAX_THRUSTERS] = {false};
+        for (int i = 0; i < n; i++) {
+            for (int a = 0; a < m; a++) fired[i] = fired[i] || b[k].sig[0][i][a] != 0.0;
+            for (int ax = 0; ax < v->n_axes; ax++) fired[i] = fired[i] || b[k].dz[0][i][ax][1] != 0.0;
+        }
+        for (int i = 0; i < n; i++)
+            for (int j = 0; j < n; j++) both[i][j] += fired[i] && fired[j];
+    }
+    double first = -INFINITY, second = -INFINITY;
+    int bi = 0, bj = 0;
+    for (int i = 0; i < n; i++) /* row-major, the first maximum wins (numpy argmax) */
+        for (int j = 0; j < n; j++) {
+            double L = -INFINITY;
+            if (j > i && f->health[i] == FDI_NOMINAL && f->health[j] == FDI_NOMINAL &&
+                both[i][j] >= v->fdi.pair_min_periods)
+                for (int o = 0; o < K; o++)
+                    if (Lp[o][i][j] > L) L = Lp[o][i][j];
+            if (L > first) {
+                second = first;
+                first = L;
+                bi = i;
+                bj = j;
+            } else if (L > second) {
+                second = L;
+            }
+        }
+    double rival = p->L_nom > p->L_single ? p->L_nom : p->L_single;
+    if (second > rival) rival = second;
+    double margin = first - rival;
+    if (!(margin > llr) || -2.0 * first > v->fdi.fit_threshold[p->dof]) return 0;
+    int o = 0;
+    for (int k = K - 1; k >= 0; k--)
+        if (Lp[k][bi][bj] >= first - v->fdi.onset_tie_nats) {
+            o = k;
+            break;
+        }
+    double Q[2][TFR_MAX_THRUSTERS], e[2][TFR_MAX_THRUSTERS][3][3];
+    translation_onset(f, b, K, o, Q, e, NULL); /* both members' filter errors join e_known */
+    for (int ax = 0; ax < v->n_axes; ax++)
+        for (int j = 0; j < 3; j++) f->e_known[ax][j] = f->e_known[ax][j] + e[0][bi][ax][j] + e[0][bj][ax][j];
+    int ids[2] = {bi, bj};
+    for (int q = 0; q < 2; q++) {
+        f->health[ids[q]] = FDI_STUCK_OFF;
+        f->iso_t[ids[q]] = t;
+        f->iso_onset[ids[q]] = b[o].t0;
+        f->iso_margin[ids[q]] = margin;
+        f->new_bits |= (uint16_t)(1u << ids[q]);
+    }
+    f->n_iso += 2;
+    f->n_pair_iso++;
+    f->n_buf = 0;
+    f->alarm = false;
+    f->want = -1;
+    return bi + 1;
 }
 
 /* Likelihood over (thruster, mode, onset) in the isolation window: with q0_j = r^T Si r and
@@ -246,6 +360,7 @@ static int isolate(struct fdi *f, double t, double llr)
     double e2 = v->fdi.impulse_sigma * v->fdi.impulse_sigma;
     const struct fdi_period *b = &f->buf[f->n_buf - K];
     double c0[FDI_MAX_BUF + 1], q1[FDI_MAX_BUF][2][TFR_MAX_THRUSTERS], ch[FDI_MAX_BUF + 1][2][TFR_MAX_THRUSTERS];
+    double q0r[FDI_MAX_BUF], q0t[FDI_MAX_BUF], qo[FDI_MAX_BUF][TFR_MAX_THRUSTERS];
     /* nominal per period: rate r^T Si r plus translation |nu|^2 / S_r */
     c0[0] = 0.0;
     for (int k = 0; k < K; k++) {
@@ -254,7 +369,9 @@ static int isolate(struct fdi *f, double t, double llr)
             for (int ax = 0; ax < v->n_axes; ax++) qt += b[k].nu[ax] * b[k].nu[ax];
             qt = qt / b[k].Sr;
         }
-        c0[k + 1] = c0[k] + (quad(m, b[k].r, (double(*)[3])b[k].Si) + qt);
+        q0r[k] = quad(m, b[k].r, (double(*)[3])b[k].Si);
+        q0t[k] = qt;
+        c0[k + 1] = c0[k] + (q0r[k] + qt);
     }
     for (int a = 0; a < 2; a++)
         for (int i = 0; i < n; i++) ch[K][a][i] = 0.0;
@@ -271,12 +388,14 @@ static int isolate(struct fdi *f, double t, double llr)
                     qd += on_correction(m, b[k].r, b[k].sig[1][i], (double(*)[3])b[k].Si, e2);
                     qd1 += on_correction(m, b[k].r, b[k].sig_first[1][i], (double(*)[3])b[k].Si, e2);
                 }
+                if (a == 0) qo[k][i] = qd;
                 ch[k][a][i] = (k == K - 1 ? 0.0 : ch[k + 1][a][i]) + qd;
                 q1[k][a][i] = qd1;
             }
     double Lb[2][TFR_MAX_THRUSTERS], Qt[FDI_MAX_BUF][2][TFR_MAX_THRUSTERS], e[2][TFR_MAX_THRUSTERS][3][3];
+    double Ct[FDI_MAX_BUF][TFR_MAX_THRUSTERS][TFR_MAX_THRUSTERS];
     int best_o[2][TFR_MAX_THRUSTERS];
-    for (int o = 0; o < K; o++) translation_onset(f, b, K, o, Qt[o], e);
+    for (int o = 0; o < K; o++) translation_onset(f, b, K, o, Qt[o], e, Ct[o]);
     for (int a = 0; a < 2; a++)
         for (int i = 0; i < n; i++) {
             best_o[a][i] = 0;
@@ -310,6 +429,9 @@ static int isolate(struct fdi *f, double t, double llr)
             }
         }
     double margin = first - (L_nom > second ? L_nom : second);
+    int dof = 0;
+    for (int k = 0; k < K; k++) dof += (b[k].Si[0][0] > 0 ? m : 0) + (b[k].fresh ? v->n_axes : 0);
+    struct pair_terms pt = {b, K, q0r, q0t, qo, c0, Qt, Ct, L_nom, first, dof};
     if (!(margin > llr)) {
         /* ambiguous: the leader explains the data but not better than the runner-up: test it */
         if (first - L_nom > llr && ba == 0 && f->partner[bi] >= 0) {
@@ -317,19 +439,18 @@ static int isolate(struct fdi *f, double t, double llr)
             f->want_lead = true;
             f->want_idle = false;
         }
-        return 0;
+        return v->fdi.pairs ? isolate_pair(f, t, llr, &pt) : 0;
     }
     /* a stuck-on winner must fit by itself (fdi.py): -2 L against chi2_{1-p_fit}(residual components) */
-    int dof = 0;
-    for (int k = 0; k < K; k++) dof += (b[k].Si[0][0] > 0 ? m : 0) + (b[k].fresh ? v->n_axes : 0);
     if (ba == 1 && -2.0 * first > v->fdi.fit_threshold[dof]) {
         f->n_unfit++;
-        return 0;
+        return v->fdi.pairs ? isolate_pair(f, t, llr, &pt) : 0;
     }
-    translation_onset(f, b, K, best_o[ba][bi], Qt[0], e); /* the winner's filter error joins e_known */
+    translation_onset(f, b, K, best_o[ba][bi], Qt[0], e, NULL); /* the winner's filter error joins e_known */
     for (int ax = 0; ax < v->n_axes; ax++)
         for (int j = 0; j < 3; j++) f->e_known[ax][j] = f->e_known[ax][j] + e[ba][bi][ax][j];
     f->health[bi] = (uint8_t)(1 + ba);
+    f->new_bits |= (uint16_t)(1u << bi);
     f->iso_t[bi] = t;
     f->iso_onset[bi] = b[best_o[ba][bi]].t0;
     f->iso_margin[bi] = margin;
@@ -359,6 +480,7 @@ int fdi_update(struct fdi *f, double t, const double *on_times, uint16_t mask, c
     int pn = f->prev_n;
     f->have_prev = true;
     f->prev_t = t;
+    f->new_bits = 0;
     memcpy(f->prev_w, w, sizeof w);
     f->prev_n = n_c;
     f->prev_m = m_c;

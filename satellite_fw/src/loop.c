@@ -192,10 +192,15 @@ static bool step_estimate(struct loop *l, const struct loop_in *in, struct loop_
     int got = fdi_update(&l->fdi, in->t, l->have_last_on ? l->last_on : NULL, l->failed, l->est.rate, l->est.q,
                          l->est.pos_fresh ? l->est.pos_inn : NULL, l->est.pos_S, l->est.pos_fresh ? l->est.pos_K : NULL);
     if (l->fdi.n_alarms != n_alarms) event_add(out, LOOP_EV_FDI_ALARM, 0, 0, 0, 0, 0);
-    if (got) {
-        event_add(out, LOOP_EV_FDI, (uint32_t)got, l->fdi.health[got - 1], 0, 0, 0);
+    if (got) { /* one thruster, or two valves declared together (a pair failed off at one onset) */
+        uint16_t off = 0;
+        for (int i = 0; i < l->v->n_thrusters; i++)
+            if (l->fdi.new_bits >> i & 1u) {
+                event_add(out, LOOP_EV_FDI, (uint32_t)(i + 1), l->fdi.health[i], 0, 0, 0);
+                if (l->fdi.health[i] == FDI_STUCK_OFF) off = (uint16_t)(off | 1u << i);
+            }
         l->health_dirty = true;
-        if (l->fdi.health[got - 1] == FDI_STUCK_OFF) join_detected(l, in, out, (uint16_t)(1u << (got - 1)));
+        if (off) join_detected(l, in, out, off);
     }
     enum link_event lev = link_mon_update(&l->link, in->t, in->k);
     if (lev == LINK_EVENT_LOST) {

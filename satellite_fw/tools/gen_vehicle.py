@@ -24,7 +24,7 @@ sys.path.insert(0, str(ROOT))
 
 from satellite_fw.gnc.allocation import PINV_RCOND, MixingAllocator  # noqa: E402
 from satellite_fw.gnc.estimator import estimator_config  # noqa: E402
-from satellite_fw.gnc.fdi import FDI, ONSET_TIE_NATS, fit_threshold  # noqa: E402
+from satellite_fw.gnc.fdi import FDI, ONSET_TIE_NATS, PAIR_MIN_PERIODS, fit_threshold  # noqa: E402
 from satellite_fw.gnc.pd import PDGains  # noqa: E402
 from satellite_fw.gnc.piecewise import LegTolerances, PiecewiseController  # noqa: E402
 from satellite_fw.gnc.registry import tuned_weights  # noqa: E402
@@ -89,6 +89,7 @@ def vehicle_c(name: str) -> str:
                 .quiet_speed = {_f(fc.quiet_speed)}, .quiet_rate = {_f(fc.quiet_rate)},
                 .quiet_pulse_periods = {fc.quiet_pulse_periods},
                 .idle_periods = {fc.idle_periods}, .idle_d2 = {_f(fc.idle_d2)},
+                .pairs = {int(fc.pairs)}, .pair_min_periods = {PAIR_MIN_PERIODS},
                 .fit_threshold = {{{fit}}}}},
         .est_dist0_sigma_m_s2 = {_f(est.dist0_sigma)}, .est_dist_walk = {_f(est.dist_walk)},
         .mix = {{
