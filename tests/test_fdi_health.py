@@ -60,6 +60,30 @@ def test_health_round_trip_sets_the_mpc_mask_unannounced(kind, tmp_path):
     assert after[0]["request_k"] == first["k"] and after[0]["mask"] == [9]  # re-planned at once
 
 
+@pytest.mark.parametrize("kind", ["emulated", "firmware"])
+def test_a_pair_declared_together_reaches_the_mpc_in_one_mask_change(kind, tmp_path):
+    """5 + 6 (+z force, opposite x torques: a pure-force pair) failed off from t = 0: the MPC's first
+    z firings use both, so the satellite declares them together as the pair hypothesis
+    (satellite_fw.gnc.fdi FDI._isolate_pair; C new_bits), and the ground's first health frame with
+    either FAILED_OFF has both, and the request of that period is solved with both masked."""
+    if kind == "firmware" and not os.access(FIRMWARE_BIN, os.X_OK):
+        pytest.fail("C firmware not built: make -C satellite_fw (the set-up builds it)")
+    sc = scn.with_overrides(scn.load(None), failed=(5, 6), failure_time_s=0.0, duration_s=20.0, satellite_kind=kind)
+    s = run_hil(sc, tmp_path)
+    ev = s["fdi"]["events"]
+    assert [e["isolated_as"] for e in ev] == ["stuck-off", "stuck-off"]
+    assert ev[0]["isolated_s"] == ev[1]["isolated_s"]  # one declaration
+    assert s["fdi"]["false_alarms"] == 0
+    health = [h for h in _timeline(tmp_path, "tfr/gs/health")
+              if ThrusterState.FAILED_OFF in (h["state"][4], h["state"][5])]
+    first = health[0]
+    assert first["state"][4] == first["state"][5] == ThrusterState.FAILED_OFF and first["mask"] == [5, 6]
+    solves = _timeline(tmp_path, "tfr/gs/solver")
+    after = [r for r in solves if r["request_k"] >= first["k"]]
+    assert after[0]["request_k"] == first["k"] and after[0]["mask"] == [5, 6]
+    assert all(r["mask"] in ([], [5, 6]) for r in solves)  # never one of them alone
+
+
 def _health_msg(n=12, state=None, failed_mask=0, conf=None, iso=None, t_us=20_000_000):
     from protocol.mavlink import dialect
 
