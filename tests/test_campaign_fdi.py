@@ -97,6 +97,11 @@ def test_fdi_against_oracle_is_reported_apart_with_the_issue_15_bounds():
     # one controller only one way: plain name, no comparison
     only = coverage(labelled(fdi), sizes=(1,), maneuvers=("representative",))
     assert list(only) == ["mpc"] and fdi_vs_oracle(only) is None
+    # the oracle arm still running (singles 1..6 recorded; 7..12 take their class's outcome): the
+    # table is given, labelled, without an interval (this raised a TypeError before)
+    part = coverage(labelled(fdi + orc[:6]), sizes=(1,), maneuvers=("representative",))
+    (row,) = fdi_vs_oracle(part)[1]
+    assert row[3] == "12/12 (100.0 %) (extrapolated, no interval)"
 
 
 def test_report_of_real_fdi_and_oracle_campaigns(tmp_path, capsys):

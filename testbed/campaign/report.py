@@ -158,9 +158,14 @@ def fdi_table(cov: dict) -> tuple[list[str], list[list[str]]] | None:
 
 
 def _rate(r: dict) -> str:
+    """"k/n (pct %) [lo, hi]"; combinations not all simulated (a campaign still running or
+    --classes: the others take their class's outcome, summary.coverage, and have no interval)
+    say so instead of an interval."""
     if not r["n"]:
         return "-"
-    return f"{r['k']}/{r['n']} ({r['pct']:.1f} %) [{r['ci95_pct'][0]:.1f}, {r['ci95_pct'][1]:.1f}]"
+    ci = r.get("ci95_pct")
+    interval = f"[{ci[0]:.1f}, {ci[1]:.1f}]" if ci else "(extrapolated, no interval)"
+    return f"{r['k']}/{r['n']} ({r['pct']:.1f} %) {interval}"
 
 
 def _mp(q: dict, fmt: str = ".1f") -> str:
