@@ -265,6 +265,19 @@ struct pair_terms {
  * (r - s_i - s_j) = q_i + q_j - q0 + 2 s_i^T Si s_j, per fix the same with mu_i + mu_j (Ct); the best
  * pair of nominal valves is declared when it leads nominal, every single and every other pair by llr
  * and its -2 L is within fit_threshold[dof]. Returns the lower 1-based thruster declared, or 0. */
+/* Running best and second best of a scan: true when L is the new best (strictly greater, so the
+ * first maximum in scan order wins, as numpy's argmax). */
+static bool top_two(double L, double *first, double *second)
+{
+    if (L > *first) {
+        *second = *first;
+        *first = L;
+        return true;
+    }
+    if (L > *second) *second = L;
+    return false;
+}
+
 static int isolate_pair(struct fdi *f, double t, double llr, const struct pair_terms *p)
 {
     const struct tfr_vehicle *v = f->v;
@@ -308,13 +321,9 @@ static int isolate_pair(struct fdi *f, double t, double llr, const struct pair_t
                 both[i][j] >= v->fdi.pair_min_periods)
                 for (int o = 0; o < K; o++)
                     if (Lp[o][i][j] > L) L = Lp[o][i][j];
-            if (L > first) {
-                second = first;
-                first = L;
+            if (top_two(L, &first, &second)) {
                 bi = i;
                 bj = j;
-            } else if (L > second) {
-                second = L;
             }
         }
     double rival = p->L_nom > p->L_single ? p->L_nom : p->L_single;
@@ -419,13 +428,9 @@ static int isolate(struct fdi *f, double t, double llr)
     for (int a = 0; a < 2; a++) /* row-major order: the first maximum wins, as numpy's argmax */
         for (int i = 0; i < n; i++) {
             double L = Lb[a][i];
-            if (L > first) {
-                second = first;
-                first = L;
+            if (top_two(L, &first, &second)) {
                 ba = a;
                 bi = i;
-            } else if (L > second) {
-                second = L;
             }
         }
     double margin = first - (L_nom > second ? L_nom : second);
